@@ -1,0 +1,9 @@
+//! Devices: the backend trait the model runs on, adapter selection, and the
+//! wgpu runtime (tensor handles over device buffers, buffer pool, pipeline
+//! cache) that the WGSL kernel launchers in `kernels` use.
+
+pub mod backend;
+pub mod select;
+
+pub use backend::{Backend, TensorLike};
+pub use select::{DeviceArg, Resolved};

@@ -1,0 +1,6 @@
+//! Experiments: pretrain, eval, checkpoints, metrics, reports.
+
+pub mod bench_train;
+pub mod cli;
+pub mod policy_cli;
+pub mod run_cli;

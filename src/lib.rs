@@ -1,0 +1,17 @@
+//! morphadapt: morphology-aware transformer policies for modular robots.
+//!
+//! The data path, top to bottom:
+//! `sim` (robots, tasks, observations, vector env) → `device` + `kernels`
+//! (wgpu runtime, one launcher per `shaders/*.wgsl`) and `reference` (the CPU
+//! oracle and `cpu` device) → `model` (embedding, attention layer, decoder,
+//! actor-critic, named parameters) → `rl` (rollouts, GAE, normalisers, PPO) →
+//! `exp` (pretrain, eval, checkpoints, metrics, reports).
+
+pub mod device;
+pub mod exp;
+pub mod kernels;
+pub mod model;
+pub mod reference;
+pub mod rl;
+pub mod sim;
+pub mod util;

@@ -1,0 +1,70 @@
+//! The `morphadapt` command line: parses arguments and dispatches, nothing else.
+
+use clap::{Parser, Subcommand};
+use morphadapt::{device, exp, kernels, sim};
+
+#[derive(Parser)]
+#[command(
+    name = "morphadapt",
+    version,
+    about = "Morphology-aware robot policies: PPO pretraining and parameter-efficient adaptation"
+)]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand)]
+enum Cmd {
+    /// List the compute adapters (hardware GPU, software adapter) and the cpu device.
+    Info(device::select::InfoArgs),
+    /// Benchmarks: kernels, environments, training step.
+    #[command(subcommand)]
+    Bench(BenchCmd),
+    /// Robot morphologies: inspect MJCF files, generate UNIMAL robots.
+    #[command(subcommand)]
+    Morph(sim::cli::MorphCmd),
+    /// Run environments.
+    #[command(subcommand)]
+    Env(sim::cli::EnvCmd),
+    /// Evaluate the policy network on given inputs (checkpoint interop checks).
+    #[command(subcommand)]
+    Policy(exp::cli::PolicyCmd),
+    /// PPO pretraining over many robots.
+    Pretrain(exp::cli::PretrainArgs),
+    /// Evaluate a checkpoint or run on robots.
+    Eval(exp::cli::EvalArgs),
+    /// The main job: train the quick config end to end and print the evaluation.
+    Demo(exp::cli::DemoArgs),
+}
+
+#[derive(Subcommand)]
+enum BenchCmd {
+    /// Every kernel, forward and backward, at the paper's shapes.
+    Kernels(kernels::bench::BenchKernelsArgs),
+    /// Environment steps per second.
+    Env(sim::cli::BenchEnvArgs),
+    /// One PPO update minibatch and one rollout forward at paper size.
+    Train(exp::cli::BenchTrainArgs),
+}
+
+fn main() {
+    morphadapt::util::init_logging();
+    let cli = Cli::parse();
+    let result = match cli.cmd {
+        Cmd::Info(a) => device::select::run_info(&a),
+        Cmd::Bench(BenchCmd::Kernels(a)) => kernels::bench::run(&a),
+        Cmd::Bench(BenchCmd::Env(a)) => sim::cli::run_bench_env(&a),
+        Cmd::Bench(BenchCmd::Train(a)) => exp::cli::run_bench_train(&a),
+        Cmd::Morph(c) => sim::cli::run_morph(c),
+        Cmd::Env(c) => sim::cli::run_env(c),
+        Cmd::Policy(c) => exp::cli::run_policy(c),
+        Cmd::Pretrain(a) => exp::cli::run_pretrain(&a),
+        Cmd::Eval(a) => exp::cli::run_eval(&a),
+        Cmd::Demo(a) => exp::cli::run_demo(&a),
+    };
+    if let Err(e) = result {
+        eprintln!("error: {e:#}");
+        std::process::exit(1);
+    }
+}

@@ -1,0 +1,2 @@
+//! The Metamorph actor-critic: limb embedding, pre-LN encoder layers, decoders,
+//! named parameters.

@@ -1,0 +1,1 @@
+//! Rollouts, GAE, normalisers, PPO.

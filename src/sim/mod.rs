@@ -1,0 +1,6 @@
+//! Robots, tasks, observations and the vectorised environment.
+
+pub mod cli;
+pub mod env_cli;
+pub mod layout;
+pub mod morph_cli;
