@@ -2,5 +2,8 @@
 
 pub mod cli;
 pub mod env_cli;
+pub mod generate;
 pub mod layout;
+pub mod mjcf;
 pub mod morph_cli;
+pub mod morphology;
