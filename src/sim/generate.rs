@@ -59,6 +59,8 @@ pub const MIN_LIMBS: usize = 2;
 pub const MAX_LIMBS: usize = 10;
 /// DERL's `BODY.FLOOR_OFFSET`: gap between the lowest point and the floor.
 pub const FLOOR_OFFSET: f64 = 0.2;
+/// Least gap between capsules that are not parent and child.
+const CLEARANCE: f64 = 0.005;
 /// `normal_joint` class defaults, written out only when a joint differs.
 const CLASS_DAMPING: f64 = 1.0;
 const CLASS_STIFFNESS: f64 = 1.0;
@@ -173,13 +175,11 @@ fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
 }
 
-/// Number formatting for the XML: at most 6 decimals, no trailing zeros, no -0.
+/// Number formatting for the XML: the shortest text that reads back as the
+/// same f64 (Python's repr, as DERL writes), never -0.
 fn num(x: f64) -> String {
-    let r = (x * 1e6).round() / 1e6;
-    let r = if r == 0.0 { 0.0 } else { r };
-    let s = format!("{r:.6}");
-    let s = s.trim_end_matches('0').trim_end_matches('.');
-    s.to_string()
+    let x = if x == 0.0 { 0.0 } else { x };
+    format!("{x}")
 }
 
 fn nums(v: &[f64]) -> String {
@@ -226,7 +226,9 @@ impl Design {
                             }
                         }
                     };
-                    let pos = add(site, sph(self.parent_radius(limb), limb.theta, limb.phi));
+                    // Both terms are whole centimetres; keep the sum so.
+                    let pos =
+                        add(site, sph(self.parent_radius(limb), limb.theta, limb.phi)).map(cm);
                     (pos, sph(limb.radius + limb.length, limb.theta, limb.phi))
                 }
             };
@@ -256,9 +258,17 @@ impl Design {
         ((FLOOR_OFFSET - self.lowest(&frames)) * 100.0 - 1e-9).ceil() / 100.0
     }
 
-    /// Whether two capsules (or a capsule and the torso) overlap where they
-    /// should not: every pair except a limb and its parent.
+    /// Whether two capsules (or a capsule and the torso) overlap or touch
+    /// (closer than `CLEARANCE`) where they should not: every pair except a
+    /// limb and its parent. MuJoCo would report those as contacts at rest.
     pub fn self_intersects(&self) -> bool {
+        !self.overlapping_pairs().is_empty()
+    }
+
+    /// The pairs behind [`Self::self_intersects`]: `(i, None)` is limb i
+    /// against the torso, `(i, Some(j))` limb i against limb j < i.
+    pub fn overlapping_pairs(&self) -> Vec<(usize, Option<usize>)> {
+        let mut out = Vec::new();
         let frames = self.frames();
         let seg = |i: usize| {
             let f = &frames[i];
@@ -267,21 +277,21 @@ impl Design {
         for i in 0..self.limbs.len() {
             let (a0, a1, ra) = seg(i);
             if self.limbs[i].parent.is_some()
-                && segment_distance(a0, a1, [0.0; 3], [0.0; 3]) < ra + self.torso_radius - 1e-6
+                && segment_distance(a0, a1, [0.0; 3], [0.0; 3]) < ra + self.torso_radius + CLEARANCE
             {
-                return true;
+                out.push((i, None));
             }
             for j in 0..i {
                 if self.limbs[i].parent == Some(j) {
                     continue;
                 }
                 let (b0, b1, rb) = seg(j);
-                if segment_distance(a0, a1, b0, b1) < ra + rb - 1e-6 {
-                    return true;
+                if segment_distance(a0, a1, b0, b1) < ra + rb + CLEARANCE {
+                    out.push((i, Some(j)));
                 }
             }
         }
-        false
+        out
     }
 
     /// A limb pointing back along or straight on from a parent's middle is
@@ -855,15 +865,27 @@ fn snap_deg(a: f64) -> f64 {
 
 /// A variant of `base` that keeps its limb tree (parents, sites, joint axes,
 /// names) and changes its kinematics or its dynamics.
+///
+/// A kinematic variant may not make capsules overlap that did not overlap
+/// in `base` (Metamorph's robots have a few touching pairs of their own).
 pub fn variant(base: &Design, kind: VariantKind, rng: &mut ChaCha8Rng) -> Design {
+    let allowed = base.overlapping_pairs();
     for _ in 0..100 {
         let mut d = base.clone();
         match kind {
-            VariantKind::Kinematic => vary_kinematics(&mut d, rng),
-            VariantKind::Dynamic => vary_dynamics(&mut d, rng),
-        }
-        if d != *base && !d.self_intersects() {
-            return d;
+            VariantKind::Kinematic => {
+                vary_kinematics(&mut d, rng);
+                let fits = d.overlapping_pairs().iter().all(|p| allowed.contains(p));
+                if d != *base && fits {
+                    return d;
+                }
+            }
+            VariantKind::Dynamic => {
+                vary_dynamics(&mut d, rng);
+                if d != *base {
+                    return d;
+                }
+            }
         }
     }
     // Lengths, angles and ranges that never fit: vary the ranges alone,
@@ -921,9 +943,13 @@ fn vary_kinematics(d: &mut Design, rng: &mut ChaCha8Rng) {
             }
         }
         if rng.gen_bool(0.5) {
-            let theta = *THETAS.choose(rng).expect("non-empty");
+            let mut theta = *THETAS.choose(rng).expect("non-empty");
             let phi = *PHIS.choose(rng).expect("non-empty");
             let shared_site = g.len() == 2 && d.limbs[g[0]].parent == d.limbs[g[1]].parent;
+            // Twins at one site keep their sides (a swap is the same robot).
+            if shared_site && theta.to_radians().sin() * lead.theta.to_radians().sin() < 0.0 {
+                theta = mirror_theta(theta);
+            }
             let ok = if g.len() == 1 {
                 in_plane(theta, phi)
             } else {

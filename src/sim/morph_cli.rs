@@ -165,9 +165,11 @@ pub fn run_morph(cmd: MorphCmd) -> Result<()> {
                 (Some(kind), Some(of)) => generate::write_variants(&of, kind, count, seed, &out)?,
                 _ => generate::write_random(count, seed, &out)?,
             };
-            for p in written {
-                println!("{}", p.display());
-            }
+            println!(
+                "wrote {} robots to {} (xml/, metadata/)",
+                written.len(),
+                out.display()
+            );
             Ok(())
         }
     }
