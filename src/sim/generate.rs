@@ -148,10 +148,10 @@ pub struct Metadata {
     pub num_limbs: usize,
 }
 
-/// Rounds to centimetres as DERL's `sph2cart` does with Python's `round(x, 2)`
-/// (exact decimal rounding, ties to even), never giving -0.
+/// Rounds to centimetres as DERL's `sph2cart` does: `round(x, 2)` on a numpy
+/// float, which scales by 100 and rounds half to even; never gives -0.
 fn cm(x: f64) -> f64 {
-    let r: f64 = format!("{x:.2}").parse().expect("formatted float parses");
+    let r = (x * 100.0).round_ties_even() / 100.0;
     if r == 0.0 {
         0.0
     } else {
@@ -165,10 +165,15 @@ fn direction(theta: f64, phi: f64) -> [f64; 3] {
     [p.sin() * t.cos(), p.sin() * t.sin(), p.cos()]
 }
 
-/// `r` along (θ, φ), rounded to centimetres.
+/// `r` along (θ, φ), rounded to centimetres, multiplied in DERL's order
+/// (`r * sin φ * cos θ`, ...) so that ties round the same way.
 fn sph(r: f64, theta: f64, phi: f64) -> [f64; 3] {
-    let d = direction(theta, phi);
-    [cm(r * d[0]), cm(r * d[1]), cm(r * d[2])]
+    let (t, p) = (theta.to_radians(), phi.to_radians());
+    [
+        cm(r * p.sin() * t.cos()),
+        cm(r * p.sin() * t.sin()),
+        cm(r * p.cos()),
+    ]
 }
 
 fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -1134,4 +1139,70 @@ pub fn write_variants(
     out: &Path,
 ) -> Result<Vec<PathBuf>> {
     write_all(&variant_robots(of, kind, count, seed)?, out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn centimetres_round_like_numpy() {
+        // numpy: round(np.float64(0.175), 2) == 0.18, 0.125 -> 0.12, 0.045 -> 0.04.
+        assert_eq!(cm(0.175), 0.18);
+        assert_eq!(cm(0.125), 0.12);
+        assert_eq!(cm(0.375), 0.38);
+        assert_eq!(cm(-0.175), -0.18);
+        assert_eq!(cm(0.045), 0.04);
+        assert_eq!(cm(-0.001).to_bits(), 0.0f64.to_bits(), "no -0");
+        // DERL's sph2cart(0.35, 45°, 135°).
+        assert_eq!(sph(0.35, 45.0, 135.0), [0.18, 0.18, -0.25]);
+    }
+
+    #[test]
+    fn numbers_are_written_exactly_and_without_minus_zero() {
+        assert_eq!(num(-0.0), "0");
+        assert_eq!(num(1.0), "1");
+        assert_eq!(num(0.7071), "0.7071");
+        assert_eq!(num(-0.18000000000000002), "-0.18000000000000002");
+        assert_eq!(nums(&[0.0, -0.05, 0.45]), "0 -0.05 0.45");
+    }
+
+    #[test]
+    fn segment_distances() {
+        let o = [0.0; 3];
+        // Parallel, 0.3 apart.
+        let d = segment_distance(o, [1.0, 0.0, 0.0], [0.0, 0.3, 0.0], [1.0, 0.3, 0.0]);
+        assert!((d - 0.3).abs() < 1e-12);
+        // Crossing at right angles, 0.2 apart in z.
+        let d = segment_distance(
+            [-1.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, -1.0, 0.2],
+            [0.0, 1.0, 0.2],
+        );
+        assert!((d - 0.2).abs() < 1e-12);
+        // End point to end point.
+        let d = segment_distance(o, [1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [3.0, 1.0, 0.0]);
+        assert!((d - 1.0).abs() < 1e-12);
+        // A point (the torso centre) against a segment.
+        let d = segment_distance([0.0, 0.5, 0.0], [1.0, 0.5, 0.0], o, o);
+        assert!((d - 0.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn mirror_twins_are_reflections() {
+        let mut rng = robot_rng(1, 0);
+        for _ in 0..20 {
+            let d = random_design(&mut rng);
+            let frames = d.frames();
+            for (i, l) in d.limbs.iter().enumerate() {
+                if let Some(j) = l.mirror {
+                    let (a, b) = (frames[i].world, frames[j].world);
+                    assert_eq!([a[0], -a[1], a[2]], b);
+                    assert_eq!(frames[i].to.map(|x| x.abs()), frames[j].to.map(|x| x.abs()));
+                }
+            }
+            assert!(!d.self_intersects());
+        }
+    }
 }
