@@ -1,0 +1,148 @@
+//! Elementwise and layout kernels: add, scale, the heightfield feature
+//! broadcast onto every token, and the mean over real tokens.
+use super::float::Float;
+use rayon::prelude::*;
+
+const CHUNK: usize = 1 << 14;
+
+pub fn add<F: Float>(a: &[F], b: &[F]) -> Vec<F> {
+    assert_eq!(a.len(), b.len(), "add: lengths differ");
+    let mut y = vec![F::ZERO; a.len()];
+    y.par_chunks_mut(CHUNK)
+        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
+        .for_each(|(o, (x, z))| {
+            for ((o, &x), &z) in o.iter_mut().zip(x).zip(z) {
+                *o = x + z;
+            }
+        });
+    y
+}
+
+pub fn scale<F: Float>(a: &[F], s: F) -> Vec<F> {
+    let mut y = vec![F::ZERO; a.len()];
+    y.par_chunks_mut(CHUNK)
+        .zip(a.par_chunks(CHUNK))
+        .for_each(|(o, x)| {
+            for (o, &x) in o.iter_mut().zip(x) {
+                *o = x * s;
+            }
+        });
+    y
+}
+
+/// `tok [B, S, d]`, `feat [B, h]` → `[B, S, d + h]`.
+pub fn concat_broadcast<F: Float>(
+    tok: &[F],
+    feat: &[F],
+    b: usize,
+    s: usize,
+    d: usize,
+    h: usize,
+) -> Vec<F> {
+    assert_eq!(tok.len(), b * s * d, "concat_broadcast: tok length");
+    assert_eq!(feat.len(), b * h, "concat_broadcast: feat length");
+    let w = d + h;
+    let mut y = vec![F::ZERO; b * s * w];
+    if w == 0 {
+        return y;
+    }
+    y.par_chunks_mut(w).enumerate().for_each(|(row, o)| {
+        let bi = row / s.max(1);
+        o[..d].copy_from_slice(&tok[row * d..(row + 1) * d]);
+        o[d..].copy_from_slice(&feat[bi * h..(bi + 1) * h]);
+    });
+    y
+}
+
+/// `dy [B, S, d + h]` → `(dtok [B, S, d], dfeat [B, h])`, dfeat summed over S in order.
+pub fn concat_broadcast_backward<F: Float>(
+    dy: &[F],
+    b: usize,
+    s: usize,
+    d: usize,
+    h: usize,
+) -> (Vec<F>, Vec<F>) {
+    let w = d + h;
+    assert_eq!(dy.len(), b * s * w, "concat_broadcast_backward: dy length");
+    let mut dtok = vec![F::ZERO; b * s * d];
+    let mut dfeat = vec![F::ZERO; b * h];
+    if d > 0 {
+        dtok.par_chunks_mut(d).enumerate().for_each(|(row, o)| {
+            o.copy_from_slice(&dy[row * w..row * w + d]);
+        });
+    }
+    if h > 0 {
+        dfeat.par_chunks_mut(h).enumerate().for_each(|(bi, o)| {
+            for si in 0..s {
+                let row = bi * s + si;
+                for (o, &v) in o.iter_mut().zip(&dy[row * w + d..(row + 1) * w]) {
+                    *o += v;
+                }
+            }
+        });
+    }
+    (dtok, dfeat)
+}
+
+/// Real-token count per sample (at least 1, so an all-padding sample gives 0).
+fn counts<F: Float>(mask: &[F], b: usize, s: usize) -> Vec<F> {
+    (0..b)
+        .map(|bi| {
+            let c: F = mask[bi * s..(bi + 1) * s].iter().map(|&m| F::ONE - m).sum();
+            c.max(F::ONE)
+        })
+        .collect()
+}
+
+/// `x [B, S, c]`, `mask [B, S]` → `[B, c]`: mean over the real tokens.
+pub fn masked_token_mean<F: Float>(x: &[F], mask: &[F], b: usize, s: usize, c: usize) -> Vec<F> {
+    assert_eq!(x.len(), b * s * c, "masked_token_mean: x length");
+    assert_eq!(mask.len(), b * s, "masked_token_mean: mask length");
+    let cnt = counts(mask, b, s);
+    let mut y = vec![F::ZERO; b * c];
+    if c == 0 {
+        return y;
+    }
+    y.par_chunks_mut(c).enumerate().for_each(|(bi, o)| {
+        for si in 0..s {
+            let keep = F::ONE - mask[bi * s + si];
+            if keep == F::ZERO {
+                continue;
+            }
+            for (o, &v) in o
+                .iter_mut()
+                .zip(&x[(bi * s + si) * c..(bi * s + si + 1) * c])
+            {
+                *o += keep * v;
+            }
+        }
+        let inv = F::ONE / cnt[bi];
+        o.iter_mut().for_each(|v| *v *= inv);
+    });
+    y
+}
+
+/// `dy [B, c]` → `dx [B, S, c]`, zero on padding.
+pub fn masked_token_mean_backward<F: Float>(
+    dy: &[F],
+    mask: &[F],
+    b: usize,
+    s: usize,
+    c: usize,
+) -> Vec<F> {
+    assert_eq!(dy.len(), b * c, "masked_token_mean_backward: dy length");
+    assert_eq!(mask.len(), b * s, "masked_token_mean_backward: mask length");
+    let cnt = counts(mask, b, s);
+    let mut dx = vec![F::ZERO; b * s * c];
+    if c == 0 {
+        return dx;
+    }
+    dx.par_chunks_mut(c).enumerate().for_each(|(row, o)| {
+        let bi = row / s;
+        let k = (F::ONE - mask[row]) / cnt[bi];
+        for (o, &g) in o.iter_mut().zip(&dy[bi * c..(bi + 1) * c]) {
+            *o = g * k;
+        }
+    });
+    dx
+}

@@ -1,0 +1,104 @@
+//! Linear layer `y = relu?(x·wᵀ + b)`, `w [out, in]` (PyTorch layout).
+use super::float::Float;
+use super::gemm::gemm;
+use super::reduce::col_sum;
+use rayon::prelude::*;
+
+/// Rows per rayon task in the elementwise epilogues.
+const EPI_ROWS: usize = 64;
+
+/// Forward: `y [n, dout] = relu?(x [n, din] · w [dout, din]ᵀ + b)`.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_forward<F: Float>(
+    x: &[F],
+    w: &[F],
+    b: Option<&[F]>,
+    relu: bool,
+    n: usize,
+    din: usize,
+    dout: usize,
+    y: &mut [F],
+) {
+    gemm(false, true, n, dout, din, F::ONE, x, w, F::ZERO, y);
+    if let Some(b) = b {
+        assert_eq!(b.len(), dout, "linear: bias length");
+    }
+    if b.is_none() && !relu {
+        return;
+    }
+    y.par_chunks_mut(EPI_ROWS * dout.max(1)).for_each(|rows| {
+        for row in rows.chunks_mut(dout) {
+            if let Some(b) = b {
+                for (v, bb) in row.iter_mut().zip(b) {
+                    *v += *bb;
+                }
+            }
+            if relu {
+                for v in row.iter_mut() {
+                    *v = v.max(F::ZERO);
+                }
+            }
+        }
+    });
+}
+
+/// `dz = dy · 1[y > 0]` (the ReLU's gradient given its output).
+pub fn relu_backward<F: Float>(y: &[F], dy: &[F]) -> Vec<F> {
+    assert_eq!(y.len(), dy.len(), "relu_backward: lengths");
+    let mut dz = vec![F::ZERO; dy.len()];
+    dz.par_chunks_mut(1 << 14)
+        .zip(dy.par_chunks(1 << 14))
+        .zip(y.par_chunks(1 << 14))
+        .for_each(|((o, g), yy)| {
+            for ((o, g), yy) in o.iter_mut().zip(g).zip(yy) {
+                *o = if *yy > F::ZERO { *g } else { F::ZERO };
+            }
+        });
+    dz
+}
+
+/// What a linear backward returns: `dx [n, din]`, `dw [dout, din]`, `db [dout]`.
+pub struct LinearGradsF<F> {
+    pub dx: Option<Vec<F>>,
+    pub dw: Option<Vec<F>>,
+    pub db: Option<Vec<F>>,
+}
+
+/// Backward of `linear_forward`. `y` (the forward output) is needed only with
+/// `relu`; `db` comes with `want_dw` when `has_bias`.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_backward<F: Float>(
+    x: &[F],
+    w: &[F],
+    y: Option<&[F]>,
+    dy: &[F],
+    relu: bool,
+    has_bias: bool,
+    want_dx: bool,
+    want_dw: bool,
+    n: usize,
+    din: usize,
+    dout: usize,
+) -> LinearGradsF<F> {
+    assert_eq!(dy.len(), n * dout, "linear_backward: dy length");
+    let dz_owned;
+    let dz: &[F] = if relu {
+        let y = y.expect("linear_backward: relu needs the forward output y");
+        dz_owned = relu_backward(y, dy);
+        &dz_owned
+    } else {
+        dy
+    };
+    let dx = want_dx.then(|| {
+        let mut dx = vec![F::ZERO; n * din];
+        gemm(false, false, n, din, dout, F::ONE, dz, w, F::ZERO, &mut dx);
+        dx
+    });
+    let dw = want_dw.then(|| {
+        let mut dw = vec![F::ZERO; dout * din];
+        gemm(true, false, dout, din, n, F::ONE, dz, x, F::ZERO, &mut dw);
+        dw
+    });
+    let db = (want_dw && has_bias).then(|| col_sum(dz, n, dout));
+    LinearGradsF { dx, dw, db }
+}
