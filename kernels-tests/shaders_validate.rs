@@ -1,0 +1,48 @@
+//! naga parses and validates every WGSL file in shaders/ (the directory is
+//! listed, so a new file is covered without touching this test).
+
+use std::path::Path;
+
+#[test]
+fn every_shader_parses_and_validates() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
+    let mut files: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap_or_else(|e| panic!("reading {}: {e}", dir.display()))
+        .map(|e| e.expect("dir entry").path())
+        .filter(|p| p.extension().is_some_and(|x| x == "wgsl"))
+        .collect();
+    files.sort();
+    assert!(
+        files.len() >= 8,
+        "expected the kernel families in {}, found {files:?}",
+        dir.display()
+    );
+    let mut failures = Vec::new();
+    for f in &files {
+        let src = std::fs::read_to_string(f).expect("read shader");
+        let module = match naga::front::wgsl::parse_str(&src) {
+            Ok(m) => m,
+            Err(e) => {
+                failures.push(format!("{}: parse: {}", f.display(), e.emit_to_string(&src)));
+                continue;
+            }
+        };
+        let mut v = naga::valid::Validator::new(
+            naga::valid::ValidationFlags::all(),
+            naga::valid::Capabilities::default(),
+        );
+        if let Err(e) = v.validate(&module) {
+            failures.push(format!(
+                "{}: validate: {}",
+                f.display(),
+                e.emit_to_string(&src)
+            ));
+        }
+        assert!(
+            !module.entry_points.is_empty(),
+            "{} has no entry point",
+            f.display()
+        );
+    }
+    assert!(failures.is_empty(), "{}", failures.join("\n"));
+}
