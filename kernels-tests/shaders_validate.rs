@@ -23,7 +23,11 @@ fn every_shader_parses_and_validates() {
         let module = match naga::front::wgsl::parse_str(&src) {
             Ok(m) => m,
             Err(e) => {
-                failures.push(format!("{}: parse: {}", f.display(), e.emit_to_string(&src)));
+                failures.push(format!(
+                    "{}: parse: {}",
+                    f.display(),
+                    e.emit_to_string(&src)
+                ));
                 continue;
             }
         };

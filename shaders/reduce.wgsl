@@ -90,3 +90,33 @@ fn sum_sqrt(@builtin(local_invocation_id) lid: vec3<u32>) {
         y[0] = sqrt(part[0]);
     }
 }
+
+var<workgroup> part3: array<vec3<f32>, 256>;
+
+// PPO scalars from per-sample terms x [rows, 3] (see ppo_head.wgsl):
+// y = [loss, pi_loss, val_loss, approx_kl]; alpha = value_coef.
+@compute @workgroup_size(256)
+fn ppo_scalars(@builtin(local_invocation_id) lid: vec3<u32>) {
+    let t = lid.x;
+    var acc = vec3<f32>(0.0);
+    for (var i = t; i < p.rows; i += 256u) {
+        acc += vec3<f32>(x[i * 3u], x[i * 3u + 1u], x[i * 3u + 2u]);
+    }
+    part3[t] = acc;
+    for (var s = 128u; s > 0u; s >>= 1u) {
+        workgroupBarrier();
+        if (t < s) {
+            part3[t] += part3[t + s];
+        }
+    }
+    workgroupBarrier();
+    if (t == 0u) {
+        let nb = f32(max(p.rows, 1u));
+        let pi_loss = -part3[0].x / nb;
+        let val_loss = 0.5 * part3[0].y / nb;
+        y[0] = p.alpha * val_loss + pi_loss;
+        y[1] = pi_loss;
+        y[2] = val_loss;
+        y[3] = part3[0].z / nb;
+    }
+}

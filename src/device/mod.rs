@@ -3,7 +3,10 @@
 //! cache) that the WGSL kernel launchers in `kernels` use.
 
 pub mod backend;
+pub mod pool;
+pub mod runtime;
 pub mod select;
+pub mod tensor;
 
 pub use backend::{Backend, TensorLike};
 pub use select::{DeviceArg, Resolved};

@@ -91,6 +91,9 @@ pub struct Runtime {
     timer: Option<Timer>,
     /// Submits so far (tests and benchmarks look at batching).
     pub submits: Cell<u64>,
+    /// Binding size the chunking plans for: the adapter's limit, or less
+    /// when a test wants the chunked paths exercised on small tensors.
+    binding_cap: Cell<u64>,
 }
 
 impl Runtime {
@@ -103,7 +106,8 @@ impl Runtime {
             max_buffer_size: al.max_buffer_size,
             ..wgpu::Limits::default()
         };
-        let want = wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
+        let want =
+            wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
         let features = if adapter.features().contains(want) {
             want
         } else {
@@ -117,7 +121,13 @@ impl Runtime {
             memory_hints: wgpu::MemoryHints::Performance,
             trace: wgpu::Trace::Off,
         }))
-        .with_context(|| format!("requesting a device from adapter {}", adapter.get_info().name))?;
+        .with_context(|| {
+            format!(
+                "requesting a device from adapter {}",
+                adapter.get_info().name
+            )
+        })?;
+        let max_binding = limits.max_storage_buffer_binding_size;
         let param_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kernel params"),
             size: (PARAM_SLOT * MAX_DISPATCHES_PER_SUBMIT) as u64,
@@ -159,6 +169,7 @@ impl Runtime {
             staging: RefCell::new(HashMap::new()),
             timer,
             submits: Cell::new(0),
+            binding_cap: Cell::new(max_binding),
         })
     }
 
@@ -189,6 +200,11 @@ impl Runtime {
         t
     }
 
+    /// Sets every byte of `t` to zero (recorded in order).
+    pub fn clear(&self, t: &GpuTensor) {
+        self.with_encoder(|e| e.clear_buffer(t.buffer(), 0, None));
+    }
+
     pub fn upload(&self, data: &[f32], shape: &[usize]) -> GpuTensor {
         assert_eq!(
             data.len(),
@@ -212,9 +228,37 @@ impl Runtime {
         let t = self.alloc(shape);
         assert_eq!(t.numel(), src.numel(), "copy: numel differs");
         if src.bytes() > 0 {
-            self.with_encoder(|e| e.copy_buffer_to_buffer(src.buffer(), 0, t.buffer(), 0, src.bytes()));
+            self.with_encoder(|e| {
+                e.copy_buffer_to_buffer(src.buffer(), 0, t.buffer(), 0, src.bytes())
+            });
         }
         t
+    }
+
+    /// Copies `count` elements of `src` from element `src_at` into `dst` at `dst_at`.
+    pub fn copy_region(
+        &self,
+        src: &GpuTensor,
+        src_at: usize,
+        dst: &GpuTensor,
+        dst_at: usize,
+        count: usize,
+    ) {
+        assert!(
+            src_at + count <= src.numel() && dst_at + count <= dst.numel(),
+            "copy_region out of range"
+        );
+        if count > 0 {
+            self.with_encoder(|e| {
+                e.copy_buffer_to_buffer(
+                    src.buffer(),
+                    (src_at * 4) as u64,
+                    dst.buffer(),
+                    (dst_at * 4) as u64,
+                    (count * 4) as u64,
+                )
+            });
+        }
     }
 
     pub fn download(&self, t: &GpuTensor) -> Vec<f32> {
@@ -239,7 +283,11 @@ impl Runtime {
         self.with_encoder(|e| e.copy_buffer_to_buffer(t.buffer(), 0, &staging, 0, bytes));
         self.flush();
         let out = self.read_mapped(&staging, bytes);
-        self.staging.borrow_mut().entry(size).or_default().push(staging);
+        self.staging
+            .borrow_mut()
+            .entry(size)
+            .or_default()
+            .push(staging);
         out
     }
 
@@ -256,7 +304,9 @@ impl Runtime {
             .expect("map callback ran")
             .expect("mapping a download buffer");
         let out = {
-            let view = slice.get_mapped_range().expect("mapped range of a download");
+            let view = slice
+                .get_mapped_range()
+                .expect("mapped range of a download");
             bytemuck::cast_slice::<u8, f32>(&view).to_vec()
         };
         buf.unmap();
@@ -307,10 +357,13 @@ impl Runtime {
             let mut mods = self.modules.borrow_mut();
             mods.entry(k.name)
                 .or_insert_with(|| {
-                    Rc::new(self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                        label: Some(k.name),
-                        source: wgpu::ShaderSource::Wgsl(k.src.into()),
-                    }))
+                    Rc::new(
+                        self.device
+                            .create_shader_module(wgpu::ShaderModuleDescriptor {
+                                label: Some(k.name),
+                                source: wgpu::ShaderSource::Wgsl(k.src.into()),
+                            }),
+                    )
                 })
                 .clone()
         };
@@ -449,8 +502,13 @@ impl Runtime {
     /// size. `row_bytes` lists the bytes per row of every row-chunked binding;
     /// `quantum` is a row count every chunk start must be a multiple of (on
     /// top of the offset alignment). One chunk when everything fits.
-    pub fn row_chunks(&self, rows: usize, row_bytes: &[usize], quantum: usize) -> Vec<(usize, usize)> {
-        let max_bind = self.limits.max_storage_buffer_binding_size as usize;
+    pub fn row_chunks(
+        &self,
+        rows: usize,
+        row_bytes: &[usize],
+        quantum: usize,
+    ) -> Vec<(usize, usize)> {
+        let max_bind = self.binding_cap.get() as usize;
         let widest = row_bytes.iter().copied().max().unwrap_or(4).max(4);
         if rows * widest <= max_bind {
             return vec![(0, rows)];
@@ -462,11 +520,21 @@ impl Runtime {
             q = lcm(q, need);
         }
         let per = (max_bind / widest) / q * q;
-        assert!(per > 0, "one row group of {widest} bytes x {q} exceeds the max binding size");
+        assert!(
+            per > 0,
+            "one row group of {widest} bytes x {q} exceeds the max binding size"
+        );
         (0..rows)
             .step_by(per)
             .map(|s| (s, per.min(rows - s)))
             .collect()
+    }
+
+    /// Plans chunks as if bindings could hold at most `bytes` (tests use this
+    /// to run the chunked paths on small tensors).
+    pub fn set_binding_cap(&self, bytes: u64) {
+        self.binding_cap
+            .set(bytes.clamp(1024, self.limits.max_storage_buffer_binding_size));
     }
 
     // ---- timing (benchmarks) ----

@@ -13,6 +13,9 @@ impl GpuTensor {
     pub fn buffer(&self) -> &wgpu::Buffer {
         self.buf.buffer()
     }
+    pub fn numel(&self) -> usize {
+        self.shape.iter().product()
+    }
     /// Bytes the data occupies (the buffer may be larger).
     pub fn bytes(&self) -> u64 {
         self.numel() as u64 * 4
@@ -22,6 +25,9 @@ impl GpuTensor {
 impl TensorLike for GpuTensor {
     fn shape(&self) -> &[usize] {
         &self.shape
+    }
+    fn numel(&self) -> usize {
+        GpuTensor::numel(self)
     }
 }
 
