@@ -1,6 +1,7 @@
 //! Experiments: pretrain, eval, checkpoints, metrics, reports.
 
 pub mod bench_train;
+pub mod checkpoint;
 pub mod cli;
 pub mod policy_cli;
 pub mod run_cli;

@@ -1,0 +1,245 @@
+//! Checkpoints: safetensors files holding the model under Metamorph's
+//! state_dict names, plus whatever else a run saves (normaliser state,
+//! iteration, RNG state, config) as further tensors and string metadata.
+//!
+//! The model fills a `Checkpoint` (`ActorCritic::to_checkpoint`); the caller
+//! may add its own entries with `insert_tensor` / `metadata` and then `save`
+//! it atomically. Reading it back is `Checkpoint::load` then
+//! `ActorCritic::from_checkpoint` (the model ignores entries that are not
+//! under `mu_net.`, `v_net.` or `log_std`).
+
+use anyhow::{bail, Context, Result};
+use safetensors::tensor::{Dtype, TensorView};
+use safetensors::SafeTensors;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+/// A dense f32 host tensor.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HostTensor {
+    pub shape: Vec<usize>,
+    pub data: Vec<f32>,
+}
+
+impl HostTensor {
+    pub fn new(shape: Vec<usize>, data: Vec<f32>) -> Self {
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "host tensor shape {shape:?} does not hold {} values",
+            data.len()
+        );
+        HostTensor { shape, data }
+    }
+    pub fn scalar(v: f32) -> Self {
+        HostTensor::new(vec![1], vec![v])
+    }
+}
+
+/// Tensors (f32) and string metadata of one safetensors file.
+#[derive(Clone, Debug, Default)]
+pub struct Checkpoint {
+    pub tensors: BTreeMap<String, HostTensor>,
+    pub metadata: BTreeMap<String, String>,
+    /// Where it was read from (for error messages); None when built in memory.
+    pub source: Option<PathBuf>,
+}
+
+impl Checkpoint {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The file name for error messages.
+    pub fn origin(&self) -> String {
+        match &self.source {
+            Some(p) => p.display().to_string(),
+            None => "<in-memory checkpoint>".into(),
+        }
+    }
+
+    pub fn insert_tensor(&mut self, name: &str, t: HostTensor) {
+        self.tensors.insert(name.to_string(), t);
+    }
+
+    pub fn set_metadata(&mut self, key: &str, value: impl Into<String>) {
+        self.metadata.insert(key.to_string(), value.into());
+    }
+
+    pub fn get(&self, name: &str) -> Option<&HostTensor> {
+        self.tensors.get(name)
+    }
+
+    /// The tensor `name`, or an error naming the file and the key.
+    pub fn require(&self, name: &str) -> Result<&HostTensor> {
+        self.tensors
+            .get(name)
+            .with_context(|| format!("{}: missing tensor {name}", self.origin()))
+    }
+
+    /// The tensor `name` with exactly `shape`, or an error naming file and key.
+    pub fn require_shape(&self, name: &str, shape: &[usize]) -> Result<&HostTensor> {
+        let t = self.require(name)?;
+        if t.shape != shape {
+            bail!(
+                "{}: tensor {name} has shape {:?}, expected {:?}",
+                self.origin(),
+                t.shape,
+                shape
+            );
+        }
+        Ok(t)
+    }
+
+    pub fn meta(&self, key: &str) -> Option<&str> {
+        self.metadata.get(key).map(|s| s.as_str())
+    }
+
+    /// Reads a safetensors file; F32 tensors as they are, F64/F16/BF16
+    /// converted to f32; other dtypes are an error naming the key.
+    pub fn load(path: &Path) -> Result<Self> {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::from_bytes(&bytes, Some(path.to_path_buf()))
+    }
+
+    pub fn from_bytes(bytes: &[u8], source: Option<PathBuf>) -> Result<Self> {
+        let origin = source
+            .as_ref()
+            .map(|p| p.display().to_string())
+            .unwrap_or_else(|| "<bytes>".into());
+        let (_, meta) = SafeTensors::read_metadata(bytes)
+            .map_err(|e| anyhow::anyhow!("{origin}: not a safetensors file: {e:?}"))?;
+        let st = SafeTensors::deserialize(bytes)
+            .map_err(|e| anyhow::anyhow!("{origin}: not a safetensors file: {e:?}"))?;
+        let mut tensors = BTreeMap::new();
+        for (name, view) in st.tensors() {
+            let data = to_f32(&view).with_context(|| format!("{origin}: tensor {name}"))?;
+            tensors.insert(name, HostTensor::new(view.shape().to_vec(), data));
+        }
+        let metadata = meta
+            .metadata()
+            .as_ref()
+            .map(|m| m.iter().map(|(k, v)| (k.clone(), v.clone())).collect())
+            .unwrap_or_default();
+        Ok(Checkpoint {
+            tensors,
+            metadata,
+            source,
+        })
+    }
+
+    /// Serialises to safetensors bytes (all tensors f32, little-endian).
+    pub fn to_bytes(&self) -> Result<Vec<u8>> {
+        let raw: Vec<(String, Vec<u8>, Vec<usize>)> = self
+            .tensors
+            .iter()
+            .map(|(k, t)| {
+                let mut b = Vec::with_capacity(t.data.len() * 4);
+                for v in &t.data {
+                    b.extend_from_slice(&v.to_le_bytes());
+                }
+                (k.clone(), b, t.shape.clone())
+            })
+            .collect();
+        let mut views = Vec::with_capacity(raw.len());
+        for (k, b, s) in &raw {
+            let v = TensorView::new(Dtype::F32, s.clone(), b)
+                .map_err(|e| anyhow::anyhow!("tensor {k}: {e:?}"))?;
+            views.push((k.clone(), v));
+        }
+        let meta: Option<HashMap<String, String>> = if self.metadata.is_empty() {
+            None
+        } else {
+            Some(self.metadata.clone().into_iter().collect())
+        };
+        safetensors::tensor::serialize(views, &meta)
+            .map_err(|e| anyhow::anyhow!("serialising checkpoint: {e:?}"))
+    }
+
+    /// Writes atomically (temporary sibling, then rename).
+    pub fn save(&self, path: &Path) -> Result<()> {
+        let bytes = self.to_bytes()?;
+        crate::util::atomic::write_atomic(path, &bytes)
+    }
+}
+
+fn to_f32(view: &TensorView<'_>) -> Result<Vec<f32>> {
+    let b = view.data();
+    Ok(match view.dtype() {
+        Dtype::F32 => b
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect(),
+        Dtype::F64 => b
+            .chunks_exact(8)
+            .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
+            .collect(),
+        Dtype::F16 => b
+            .chunks_exact(2)
+            .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
+            .collect(),
+        Dtype::BF16 => b
+            .chunks_exact(2)
+            .map(|c| f32::from_bits((u16::from_le_bytes([c[0], c[1]]) as u32) << 16))
+            .collect(),
+        other => bail!("dtype {other:?} is not a float type (expected F32)"),
+    })
+}
+
+fn f16_to_f32(h: u16) -> f32 {
+    let sign = ((h >> 15) & 1) as u32;
+    let exp = ((h >> 10) & 0x1f) as i32;
+    let man = (h & 0x3ff) as u32;
+    let v = if exp == 0 {
+        (man as f32) * 2f32.powi(-24)
+    } else if exp == 31 {
+        if man == 0 {
+            f32::INFINITY
+        } else {
+            f32::NAN
+        }
+    } else {
+        (1.0 + man as f32 / 1024.0) * 2f32.powi(exp - 15)
+    };
+    if sign == 1 {
+        -v
+    } else {
+        v
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn round_trip_with_metadata() {
+        let mut c = Checkpoint::new();
+        c.insert_tensor(
+            "a.b",
+            HostTensor::new(vec![2, 3], vec![1., 2., 3., 4., 5., -6.5]),
+        );
+        c.insert_tensor("s", HostTensor::scalar(7.0));
+        c.set_metadata("nhead", "2");
+        let dir = std::env::temp_dir().join(format!("morphadapt-ckpt-{}", std::process::id()));
+        let p = dir.join("c.safetensors");
+        c.save(&p).unwrap();
+        let r = Checkpoint::load(&p).unwrap();
+        assert_eq!(r.tensors, c.tensors);
+        assert_eq!(r.meta("nhead"), Some("2"));
+        let e = r.require_shape("a.b", &[3, 2]).unwrap_err().to_string();
+        assert!(e.contains("c.safetensors") && e.contains("a.b"), "{e}");
+        let e = r.require("nope").unwrap_err().to_string();
+        assert!(e.contains("nope"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn garbage_is_an_error_naming_the_file() {
+        let e = Checkpoint::from_bytes(b"garbage!", Some("x.safetensors".into()))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("x.safetensors"), "{e}");
+        assert!((f16_to_f32(0x3c00) - 1.0).abs() < 1e-7);
+    }
+}

@@ -1,0 +1,158 @@
+//! The named parameter registry: every tensor of the model under its
+//! Metamorph state_dict name, with a trainable flag the parameter-efficient
+//! methods flip, and the per-parameter gradients a backward returns.
+
+use crate::device::TensorLike;
+use std::collections::HashMap;
+
+/// Index of a parameter in its `ParamStore` (stable for the store's life).
+pub type ParamId = usize;
+
+pub struct Param<T> {
+    /// Metamorph's state_dict name, e.g. `mu_net.limb_embed.weight`.
+    pub name: String,
+    pub value: T,
+    /// Adam updates it and backward computes its gradient only when set.
+    pub trainable: bool,
+    /// The shape in a checkpoint when it differs from the in-memory one
+    /// (the positional table is `[P, 1, d]` there, `[P, d]` here).
+    pub file_shape: Option<Vec<usize>>,
+}
+
+/// Parameters in registration order (the model registers them in forward order).
+pub struct ParamStore<T> {
+    params: Vec<Param<T>>,
+    by_name: HashMap<String, ParamId>,
+}
+
+impl<T: TensorLike> Default for ParamStore<T> {
+    fn default() -> Self {
+        ParamStore {
+            params: Vec::new(),
+            by_name: HashMap::new(),
+        }
+    }
+}
+
+impl<T: TensorLike> ParamStore<T> {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// Registers a parameter; panics on a duplicate name (a model bug).
+    pub fn add(&mut self, name: &str, value: T, trainable: bool) -> ParamId {
+        assert!(
+            !self.by_name.contains_key(name),
+            "parameter {name} registered twice"
+        );
+        let id = self.params.len();
+        self.params.push(Param {
+            name: name.to_string(),
+            value,
+            trainable,
+            file_shape: None,
+        });
+        self.by_name.insert(name.to_string(), id);
+        id
+    }
+
+    pub fn len(&self) -> usize {
+        self.params.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.params.is_empty()
+    }
+    pub fn id(&self, name: &str) -> Option<ParamId> {
+        self.by_name.get(name).copied()
+    }
+    pub fn get(&self, id: ParamId) -> &T {
+        &self.params[id].value
+    }
+    pub fn param(&self, id: ParamId) -> &Param<T> {
+        &self.params[id]
+    }
+    pub fn param_mut(&mut self, id: ParamId) -> &mut Param<T> {
+        &mut self.params[id]
+    }
+    pub fn by_name(&self, name: &str) -> Option<&Param<T>> {
+        self.id(name).map(|i| &self.params[i])
+    }
+    pub fn name(&self, id: ParamId) -> &str {
+        &self.params[id].name
+    }
+    pub fn trainable(&self, id: ParamId) -> bool {
+        self.params[id].trainable
+    }
+    pub fn iter(&self) -> impl Iterator<Item = &Param<T>> {
+        self.params.iter()
+    }
+    pub fn iter_mut(&mut self) -> impl Iterator<Item = &mut Param<T>> {
+        self.params.iter_mut()
+    }
+
+    /// Sets the trainable flag of every parameter whose name satisfies `pred`;
+    /// returns how many matched.
+    pub fn set_trainable_where(&mut self, pred: impl Fn(&str) -> bool, trainable: bool) -> usize {
+        let mut n = 0;
+        for p in &mut self.params {
+            if pred(&p.name) {
+                p.trainable = trainable;
+                n += 1;
+            }
+        }
+        n
+    }
+
+    /// Total number of scalars.
+    pub fn numel(&self) -> usize {
+        self.params.iter().map(|p| p.value.numel()).sum()
+    }
+    /// Number of trainable scalars.
+    pub fn trainable_numel(&self) -> usize {
+        self.params
+            .iter()
+            .filter(|p| p.trainable)
+            .map(|p| p.value.numel())
+            .sum()
+    }
+}
+
+/// One gradient slot per parameter of a store; `None` where none was computed
+/// (frozen parameters, or parameters below the earliest trainable one).
+pub struct Grads<T> {
+    slots: Vec<Option<T>>,
+}
+
+impl<T> Grads<T> {
+    pub fn new(n: usize) -> Self {
+        Grads {
+            slots: (0..n).map(|_| None).collect(),
+        }
+    }
+    pub fn set(&mut self, id: ParamId, g: T) {
+        self.slots[id] = Some(g);
+    }
+    pub fn get(&self, id: ParamId) -> Option<&T> {
+        self.slots[id].as_ref()
+    }
+    pub fn take(&mut self, id: ParamId) -> Option<T> {
+        self.slots[id].take()
+    }
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+    /// How many parameters got a gradient.
+    pub fn count(&self) -> usize {
+        self.slots.iter().filter(|s| s.is_some()).count()
+    }
+    /// `(id, grad)` for every computed gradient, in registration order.
+    pub fn iter(&self) -> impl Iterator<Item = (ParamId, &T)> {
+        self.slots
+            .iter()
+            .enumerate()
+            .filter_map(|(i, s)| s.as_ref().map(|g| (i, g)))
+    }
+}
