@@ -104,6 +104,29 @@ fn linear_matches_reference() {
 }
 
 #[test]
+fn linear_other_matmul_family_matches_reference() {
+    // The adapter picks one matmul family (vec4 register tiles on CPU
+    // adapters, workgroup-shared tiles elsewhere); run the other one too.
+    let p = Pair::new();
+    let direct = p.gpu.rt.direct_matmul();
+    p.gpu.rt.set_direct_matmul(!direct);
+    for (i, &(n, din, dout)) in [
+        (1, 4, 8),
+        (13, 128, 129),
+        (129, 64, 64),
+        (1000, 17, 33),
+        (3000, 40, 24),
+    ]
+    .iter()
+    .enumerate()
+    {
+        linear_case(&p, 150 + i as u64, n, din, dout, i % 2 == 0, i % 3 == 0);
+    }
+    lora_case(&p, 160, 129, 128, 384, 8, true);
+    mlp_case(&p, 161, 129, 128, 1024, 128);
+}
+
+#[test]
 fn linear_chunked_matches_reference() {
     // 64 KiB bindings: rows, split-K pieces and column sums all in several chunks.
     let p = Pair::chunked(CAP);

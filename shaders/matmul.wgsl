@@ -51,6 +51,32 @@ fn load_b(k: u32, n: u32) -> f32 {
     return 0.0;
 }
 
+fn store(m: u32, n: u32, v: f32) {
+    if (m < p.m && n < p.n) {
+        var o = p.alpha * v;
+        if ((p.flags & 1u) != 0u) {
+            o += bias[n];
+        }
+        if ((p.flags & 2u) != 0u) {
+            o = max(o, 0.0);
+        }
+        let idx = m * p.n + n;
+        if ((p.flags & 4u) != 0u) {
+            o += c[idx];
+        }
+        c[idx] = o;
+    }
+}
+
+// Explicit accumulators and stores (no dynamically indexed private arrays,
+// which some compilers keep in memory).
+fn store4(m: u32, n: u32, v: vec4<f32>) {
+    store(m, n, v.x);
+    store(m, n + 1u, v.y);
+    store(m, n + 2u, v.z);
+    store(m, n + 3u, v.w);
+}
+
 @compute @workgroup_size(8, 8, 1)
 fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid: vec3<u32>) {
     let tx = lid.x;
@@ -62,10 +88,22 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
     let lk = tid % 16u;
     let lg = tid / 16u;
 
-    var acc: array<vec4<f32>, 16>;
-    for (var i = 0u; i < 16u; i++) {
-        acc[i] = vec4<f32>(0.0);
-    }
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    var acc4 = vec4<f32>(0.0);
+    var acc5 = vec4<f32>(0.0);
+    var acc6 = vec4<f32>(0.0);
+    var acc7 = vec4<f32>(0.0);
+    var acc8 = vec4<f32>(0.0);
+    var acc9 = vec4<f32>(0.0);
+    var acc10 = vec4<f32>(0.0);
+    var acc11 = vec4<f32>(0.0);
+    var acc12 = vec4<f32>(0.0);
+    var acc13 = vec4<f32>(0.0);
+    var acc14 = vec4<f32>(0.0);
+    var acc15 = vec4<f32>(0.0);
 
     for (var k0 = 0u; k0 < p.k; k0 += TK) {
         let kk = k0 + lk;
@@ -82,52 +120,40 @@ fn main(@builtin(local_invocation_id) lid: vec3<u32>, @builtin(workgroup_id) wid
             let a1 = As[t * 16u + ty + 8u];
             let b0 = Bs[t * 16u + tx];
             let b1 = Bs[t * 16u + tx + 8u];
-            acc[0] += a0.x * b0;
-            acc[1] += a0.x * b1;
-            acc[2] += a0.y * b0;
-            acc[3] += a0.y * b1;
-            acc[4] += a0.z * b0;
-            acc[5] += a0.z * b1;
-            acc[6] += a0.w * b0;
-            acc[7] += a0.w * b1;
-            acc[8] += a1.x * b0;
-            acc[9] += a1.x * b1;
-            acc[10] += a1.y * b0;
-            acc[11] += a1.y * b1;
-            acc[12] += a1.z * b0;
-            acc[13] += a1.z * b1;
-            acc[14] += a1.w * b0;
-            acc[15] += a1.w * b1;
+            acc0 += a0.x * b0;
+            acc1 += a0.x * b1;
+            acc2 += a0.y * b0;
+            acc3 += a0.y * b1;
+            acc4 += a0.z * b0;
+            acc5 += a0.z * b1;
+            acc6 += a0.w * b0;
+            acc7 += a0.w * b1;
+            acc8 += a1.x * b0;
+            acc9 += a1.x * b1;
+            acc10 += a1.y * b0;
+            acc11 += a1.y * b1;
+            acc12 += a1.z * b0;
+            acc13 += a1.z * b1;
+            acc14 += a1.w * b0;
+            acc15 += a1.w * b1;
         }
         workgroupBarrier();
     }
 
-    for (var r = 0u; r < 8u; r++) {
-        // rows ty*4 + 0..3, then 32 + ty*4 + 0..3
-        let m = row0 + (r / 4u) * 32u + ty * 4u + (r % 4u);
-        if (m >= p.m) {
-            continue;
-        }
-        for (var h = 0u; h < 2u; h++) {
-            let v = acc[r * 2u + h];
-            let nb = col0 + h * 32u + tx * 4u;
-            for (var j = 0u; j < 4u; j++) {
-                let n = nb + j;
-                if (n < p.n) {
-                    var o = p.alpha * v[j];
-                    if ((p.flags & 1u) != 0u) {
-                        o += bias[n];
-                    }
-                    if ((p.flags & 2u) != 0u) {
-                        o = max(o, 0.0);
-                    }
-                    let idx = m * p.n + n;
-                    if ((p.flags & 4u) != 0u) {
-                        o += c[idx];
-                    }
-                    c[idx] = o;
-                }
-            }
-        }
-    }
+    store4(row0 + 0u + ty * 4u + 0u, col0 + tx * 4u, acc0);
+    store4(row0 + 0u + ty * 4u + 0u, col0 + 32u + tx * 4u, acc1);
+    store4(row0 + 0u + ty * 4u + 1u, col0 + tx * 4u, acc2);
+    store4(row0 + 0u + ty * 4u + 1u, col0 + 32u + tx * 4u, acc3);
+    store4(row0 + 0u + ty * 4u + 2u, col0 + tx * 4u, acc4);
+    store4(row0 + 0u + ty * 4u + 2u, col0 + 32u + tx * 4u, acc5);
+    store4(row0 + 0u + ty * 4u + 3u, col0 + tx * 4u, acc6);
+    store4(row0 + 0u + ty * 4u + 3u, col0 + 32u + tx * 4u, acc7);
+    store4(row0 + 32u + ty * 4u + 0u, col0 + tx * 4u, acc8);
+    store4(row0 + 32u + ty * 4u + 0u, col0 + 32u + tx * 4u, acc9);
+    store4(row0 + 32u + ty * 4u + 1u, col0 + tx * 4u, acc10);
+    store4(row0 + 32u + ty * 4u + 1u, col0 + 32u + tx * 4u, acc11);
+    store4(row0 + 32u + ty * 4u + 2u, col0 + tx * 4u, acc12);
+    store4(row0 + 32u + ty * 4u + 2u, col0 + 32u + tx * 4u, acc13);
+    store4(row0 + 32u + ty * 4u + 3u, col0 + tx * 4u, acc14);
+    store4(row0 + 32u + ty * 4u + 3u, col0 + 32u + tx * 4u, acc15);
 }

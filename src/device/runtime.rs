@@ -94,6 +94,9 @@ pub struct Runtime {
     /// Binding size the chunking plans for: the adapter's limit, or less
     /// when a test wants the chunked paths exercised on small tensors.
     binding_cap: Cell<u64>,
+    /// Matrix products through the barrier-free vec4 register-tile kernel
+    /// (CPU adapters) rather than the workgroup-shared tiled one.
+    direct_matmul: Cell<bool>,
 }
 
 impl Runtime {
@@ -128,6 +131,11 @@ impl Runtime {
             )
         })?;
         let max_binding = limits.max_storage_buffer_binding_size;
+        let direct = match std::env::var("MORPHADAPT_MATMUL").as_deref() {
+            Ok("tiled") => false,
+            Ok("vec4") => true,
+            _ => adapter.get_info().device_type == wgpu::DeviceType::Cpu,
+        };
         let param_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kernel params"),
             size: (PARAM_SLOT * MAX_DISPATCHES_PER_SUBMIT) as u64,
@@ -170,6 +178,7 @@ impl Runtime {
             timer,
             submits: Cell::new(0),
             binding_cap: Cell::new(max_binding),
+            direct_matmul: Cell::new(direct),
         })
     }
 
@@ -535,6 +544,15 @@ impl Runtime {
     pub fn set_binding_cap(&self, bytes: u64) {
         self.binding_cap
             .set(bytes.clamp(1024, self.limits.max_storage_buffer_binding_size));
+    }
+
+    pub fn direct_matmul(&self) -> bool {
+        self.direct_matmul.get()
+    }
+
+    /// Chooses the matmul kernel family (tests run both on one adapter).
+    pub fn set_direct_matmul(&self, on: bool) {
+        self.direct_matmul.set(on);
     }
 
     // ---- timing (benchmarks) ----

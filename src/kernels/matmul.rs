@@ -14,6 +14,41 @@ pub const MATMUL: Kernel = Kernel {
     bindings: &[Read, Read, Read, ReadWrite],
 };
 
+const VEC4_SRC: &str = include_str!("../../shaders/matmul_vec4.wgsl");
+const VEC4_BINDINGS: &[crate::device::runtime::Access] = &[Read, Read, Read, ReadWrite];
+pub const MATMUL_NT4: Kernel = Kernel {
+    name: "matmul_vec4",
+    src: VEC4_SRC,
+    entry: "nt",
+    bindings: VEC4_BINDINGS,
+};
+pub const MATMUL_NN4: Kernel = Kernel {
+    name: "matmul_vec4",
+    src: VEC4_SRC,
+    entry: "nn",
+    bindings: VEC4_BINDINGS,
+};
+pub const MATMUL_TN4: Kernel = Kernel {
+    name: "matmul_vec4",
+    src: VEC4_SRC,
+    entry: "tn",
+    bindings: VEC4_BINDINGS,
+};
+
+/// The register-tiled vec4 kernel for this layout and these sizes, when the
+/// runtime prefers it (CPU adapters) and the contiguous dimensions allow vec4.
+fn vec4_kernel(rt: &Runtime, g: &Gemm) -> Option<&'static Kernel> {
+    if !rt.direct_matmul() {
+        return None;
+    }
+    match (g.a_t, g.b_t) {
+        (false, true) if g.k % 4 == 0 => Some(&MATMUL_NT4),
+        (false, false) if g.k % 4 == 0 && g.n % 4 == 0 => Some(&MATMUL_NN4),
+        (true, false) if g.m % 4 == 0 && g.n % 4 == 0 => Some(&MATMUL_TN4),
+        _ => None,
+    }
+}
+
 /// Output tile of one workgroup.
 const TILE: usize = 64;
 
@@ -92,7 +127,7 @@ fn launch(
         0,
     ];
     rt.dispatch(
-        &MATMUL,
+        vec4_kernel(rt, g).unwrap_or(&MATMUL),
         &params,
         &[a, b, bias, c],
         [g.n.div_ceil(TILE) as u32, m.div_ceil(TILE) as u32, 1],
