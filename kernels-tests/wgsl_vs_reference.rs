@@ -104,12 +104,13 @@ fn linear_matches_reference() {
 }
 
 #[test]
-fn linear_other_matmul_family_matches_reference() {
-    // The adapter picks one matmul family (vec4 register tiles on CPU
-    // adapters, workgroup-shared tiles elsewhere); run the other one too.
+fn other_kernel_family_matches_reference() {
+    // The adapter picks one kernel family for matmul and layer norm (vec4
+    // register tiles and a row per invocation on CPU adapters,
+    // workgroup-shared tiles and row trees elsewhere); run the other too.
     let p = Pair::new();
-    let direct = p.gpu.rt.direct_matmul();
-    p.gpu.rt.set_direct_matmul(!direct);
+    let direct = p.gpu.rt.cpu_style();
+    p.gpu.rt.set_cpu_style(!direct);
     for (i, &(n, din, dout)) in [
         (1, 4, 8),
         (13, 128, 129),
@@ -124,6 +125,9 @@ fn linear_other_matmul_family_matches_reference() {
     }
     lora_case(&p, 160, 129, 128, 384, 8, true);
     mlp_case(&p, 161, 129, 128, 1024, 128);
+    for (i, &(n, d)) in [(1, 1), (7, 128), (1000, 200)].iter().enumerate() {
+        layernorm_case(&p, 170 + i as u64, n, d);
+    }
 }
 
 #[test]
@@ -230,6 +234,9 @@ fn attention_matches_reference() {
     }
     attention_case(&p, 399, 2, 12, 128, 2, 0);
     attention_case(&p, 398, 2, 12, 12, 3, 0);
+    // Head widths that are not a multiple of 4 take the scalar kernels.
+    attention_case(&p, 396, 3, 12, 6, 2, 0);
+    attention_case(&p, 395, 2, 20, 15, 3, 8);
     let c = Pair::chunked(CAP);
     assert!(
         c.gpu

@@ -104,3 +104,58 @@ fn backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg:
         }
     }
 }
+
+// The same two passes with one invocation per row and no barriers, for
+// adapters that run invocations as CPU SIMD lanes (lavapipe), where a
+// workgroup barrier costs far more than a row's arithmetic.
+@compute @workgroup_size(64)
+fn forward_rowwise(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let r = (wid.x + wid.y * nwg.x) * 64u + lid.x;
+    if (r >= p.rows) {
+        return;
+    }
+    let base = r * p.d;
+    var s = 0.0;
+    for (var c = 0u; c < p.d; c++) {
+        s += x[base + c];
+    }
+    let mu = s / f32(p.d);
+    var q = 0.0;
+    for (var c = 0u; c < p.d; c++) {
+        let e = x[base + c] - mu;
+        q += e * e;
+    }
+    let rs = 1.0 / sqrt(q / f32(p.d) + p.eps);
+    for (var c = 0u; c < p.d; c++) {
+        out[base + c] = (x[base + c] - mu) * rs * gamma[c] + third[c];
+    }
+    mean[r] = mu;
+    rstd[r] = rs;
+}
+
+@compute @workgroup_size(64)
+fn backward_rowwise(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let r = (wid.x + wid.y * nwg.x) * 64u + lid.x;
+    if (r >= p.rows) {
+        return;
+    }
+    let base = r * p.d;
+    let mu = mean[r];
+    let rs = rstd[r];
+    var sg = 0.0;
+    var sgx = 0.0;
+    for (var c = 0u; c < p.d; c++) {
+        let xh = (x[base + c] - mu) * rs;
+        let g = third[base + c] * gamma[c];
+        sg += g;
+        sgx += g * xh;
+    }
+    let mg = sg / f32(p.d);
+    let mgx = sgx / f32(p.d);
+    for (var c = 0u; c < p.d; c++) {
+        let xh = (x[base + c] - mu) * rs;
+        let dy = third[base + c];
+        out[base + c] = rs * (dy * gamma[c] - mg - xh * mgx);
+        dyxhat[base + c] = dy * xh;
+    }
+}

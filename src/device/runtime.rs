@@ -94,9 +94,10 @@ pub struct Runtime {
     /// Binding size the chunking plans for: the adapter's limit, or less
     /// when a test wants the chunked paths exercised on small tensors.
     binding_cap: Cell<u64>,
-    /// Matrix products through the barrier-free vec4 register-tile kernel
-    /// (CPU adapters) rather than the workgroup-shared tiled one.
-    direct_matmul: Cell<bool>,
+    /// Kernels tuned for adapters that run invocations as CPU SIMD lanes
+    /// (lavapipe): barrier-free vec4 register-tile matmul, one row per
+    /// invocation layer norm; else workgroup-shared tiles and row trees.
+    cpu_style: Cell<bool>,
 }
 
 impl Runtime {
@@ -131,9 +132,9 @@ impl Runtime {
             )
         })?;
         let max_binding = limits.max_storage_buffer_binding_size;
-        let direct = match std::env::var("MORPHADAPT_MATMUL").as_deref() {
-            Ok("tiled") => false,
-            Ok("vec4") => true,
+        let direct = match std::env::var("MORPHADAPT_KERNELS").as_deref() {
+            Ok("gpu") => false,
+            Ok("cpu") => true,
             _ => adapter.get_info().device_type == wgpu::DeviceType::Cpu,
         };
         let param_buf = device.create_buffer(&wgpu::BufferDescriptor {
@@ -178,7 +179,7 @@ impl Runtime {
             timer,
             submits: Cell::new(0),
             binding_cap: Cell::new(max_binding),
-            direct_matmul: Cell::new(direct),
+            cpu_style: Cell::new(direct),
         })
     }
 
@@ -546,13 +547,13 @@ impl Runtime {
             .set(bytes.clamp(1024, self.limits.max_storage_buffer_binding_size));
     }
 
-    pub fn direct_matmul(&self) -> bool {
-        self.direct_matmul.get()
+    pub fn cpu_style(&self) -> bool {
+        self.cpu_style.get()
     }
 
-    /// Chooses the matmul kernel family (tests run both on one adapter).
-    pub fn set_direct_matmul(&self, on: bool) {
-        self.direct_matmul.set(on);
+    /// Chooses the kernel family (tests run both on one adapter).
+    pub fn set_cpu_style(&self, on: bool) {
+        self.cpu_style.set(on);
     }
 
     // ---- timing (benchmarks) ----

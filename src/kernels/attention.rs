@@ -26,6 +26,26 @@ pub const BACKWARD_KV: Kernel = Kernel {
     bindings: BINDINGS,
 };
 
+const VEC4_SRC: &str = include_str!("../../shaders/attention_vec4.wgsl");
+pub const FORWARD4: Kernel = Kernel {
+    name: "attention_vec4",
+    src: VEC4_SRC,
+    entry: "forward",
+    bindings: BINDINGS.split_at(4).0,
+};
+pub const BACKWARD_Q4: Kernel = Kernel {
+    name: "attention_vec4",
+    src: VEC4_SRC,
+    entry: "backward_q",
+    bindings: BINDINGS,
+};
+pub const BACKWARD_KV4: Kernel = Kernel {
+    name: "attention_vec4",
+    src: VEC4_SRC,
+    entry: "backward_kv",
+    bindings: BINDINGS,
+};
+
 fn dims(qkv: &GpuTensor, heads: usize) -> (usize, usize, usize, usize) {
     assert_eq!(
         qkv.shape.len(),
@@ -43,14 +63,20 @@ fn dims(qkv: &GpuTensor, heads: usize) -> (usize, usize, usize, usize) {
     (b, s, d, d / heads)
 }
 
+/// Head rows are read as vec4 when the head width allows it.
+fn vec4(dh: usize) -> bool {
+    dh % 4 == 0
+}
+
 fn params(nb: usize, s: usize, d: usize, heads: usize, dh: usize) -> [u32; 8] {
     let scale = 1.0 / (dh as f32).sqrt();
+    let u = if vec4(dh) { 4 } else { 1 };
     [
         nb as u32,
         s as u32,
-        d as u32,
+        (d / u) as u32,
         heads as u32,
-        dh as u32,
+        (dh / u) as u32,
         scale.to_bits(),
         0,
         0,
@@ -74,7 +100,7 @@ pub fn forward(
     let hss = heads * s * s;
     for (st, cnt) in rt.row_chunks(b, &[s * 3 * d * 4, s * 4, hss * 4, s * d * 4], 1) {
         rt.dispatch(
-            &FORWARD,
+            if vec4(dh) { &FORWARD4 } else { &FORWARD },
             &params(cnt, s, d, heads, dh),
             &[
                 Slice::rows(qkv, s * 3 * d, st, cnt),
@@ -117,8 +143,13 @@ pub fn backward(
         ];
         let groups = rt.fold((cnt * heads * s).div_ceil(64));
         let p = params(cnt, s, d, heads, dh);
-        rt.dispatch(&BACKWARD_Q, &p, &args, groups);
-        rt.dispatch(&BACKWARD_KV, &p, &args, groups);
+        let (q, kv) = if vec4(dh) {
+            (&BACKWARD_Q4, &BACKWARD_KV4)
+        } else {
+            (&BACKWARD_Q, &BACKWARD_KV)
+        };
+        rt.dispatch(q, &p, &args, groups);
+        rt.dispatch(kv, &p, &args, groups);
     }
     dqkv
 }

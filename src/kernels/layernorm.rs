@@ -22,6 +22,34 @@ pub const BACKWARD: Kernel = Kernel {
     bindings: BINDINGS,
 };
 
+pub const FORWARD_ROWWISE: Kernel = Kernel {
+    name: "layernorm",
+    src: SRC,
+    entry: "forward_rowwise",
+    bindings: BINDINGS.split_at(6).0,
+};
+pub const BACKWARD_ROWWISE: Kernel = Kernel {
+    name: "layernorm",
+    src: SRC,
+    entry: "backward_rowwise",
+    bindings: BINDINGS,
+};
+
+/// The kernel and its grid for `rows` rows: a workgroup per row with tree
+/// sums, or (CPU adapters) an invocation per row.
+fn pick<'k>(
+    rt: &Runtime,
+    tree: &'k Kernel,
+    rowwise: &'k Kernel,
+    rows: usize,
+) -> (&'k Kernel, [u32; 3]) {
+    if rt.cpu_style() {
+        (rowwise, rt.fold(rows.div_ceil(64)))
+    } else {
+        (tree, rt.fold(rows))
+    }
+}
+
 pub const EPS: f32 = 1e-5;
 
 fn rows_cols(x: &GpuTensor) -> (usize, usize) {
@@ -42,8 +70,9 @@ pub fn forward(
     let mean = rt.alloc(&[n]);
     let rstd = rt.alloc(&[n]);
     for (s, cnt) in rt.row_chunks(n, &[d * 4, 4], 1) {
+        let (k, grid) = pick(rt, &FORWARD, &FORWARD_ROWWISE, cnt);
         rt.dispatch(
-            &FORWARD,
+            k,
             &[cnt as u32, d as u32, EPS.to_bits(), 0],
             &[
                 Slice::rows(x, d, s, cnt),
@@ -53,7 +82,7 @@ pub fn forward(
                 Slice::rows(&rstd, 1, s, cnt),
                 Slice::rows(&y, d, s, cnt),
             ],
-            rt.fold(cnt),
+            grid,
         );
     }
     (y, LayerNormSaved { mean, rstd })
@@ -72,8 +101,9 @@ pub fn backward(
     let dx = rt.alloc(&x.shape);
     let dyxhat = rt.alloc(&[n, d]);
     for (s, cnt) in rt.row_chunks(n, &[d * 4, 4], 1) {
+        let (k, grid) = pick(rt, &BACKWARD, &BACKWARD_ROWWISE, cnt);
         rt.dispatch(
-            &BACKWARD,
+            k,
             &[cnt as u32, d as u32, EPS.to_bits(), 0],
             &[
                 Slice::rows(x, d, s, cnt),
@@ -84,7 +114,7 @@ pub fn backward(
                 Slice::rows(&dx, d, s, cnt),
                 Slice::rows(&dyxhat, d, s, cnt),
             ],
-            rt.fold(cnt),
+            grid,
         );
     }
     let (dgamma, dbeta) = if want_param_grads {

@@ -38,7 +38,7 @@ pub const MATMUL_TN4: Kernel = Kernel {
 /// The register-tiled vec4 kernel for this layout and these sizes, when the
 /// runtime prefers it (CPU adapters) and the contiguous dimensions allow vec4.
 fn vec4_kernel(rt: &Runtime, g: &Gemm) -> Option<&'static Kernel> {
-    if !rt.direct_matmul() {
+    if !rt.cpu_style() {
         return None;
     }
     match (g.a_t, g.b_t) {
