@@ -106,6 +106,9 @@ fn gemm_matches_naive_every_layout_and_awkward_shape() {
         (1000, 19, 3),
         (37, 130, 128),
         (5, 1024, 128),
+        (15, 33, 300),
+        (61, 97, 513),
+        (14, 32, 1),
     ] {
         for ta in [false, true] {
             for tb in [false, true] {
@@ -1132,6 +1135,55 @@ fn results_are_bit_identical_across_rayon_thread_counts() {
                 same,
                 "output {k} differs between 1 and {} threads",
                 [1, 2, 3][t]
+            );
+        }
+    }
+}
+
+#[test]
+fn gemm_bias_relu_f32_matches_naive() {
+    let mut r = rng(15);
+    // Shapes that take the AVX-512 path where the CPU has it (m ≥ 14, n ≥ 32),
+    // with K past one 256-deep block so the epilogue must run exactly once.
+    for &(m, n, k) in &[
+        (14usize, 32usize, 1usize),
+        (29, 70, 300),
+        (100, 33, 600),
+        (7, 40, 9),
+    ] {
+        let a = randn(&mut r, m * k);
+        let b = randn(&mut r, n * k);
+        let bias = randn(&mut r, n);
+        for relu in [false, true] {
+            let want: Vec<f64> = naive_gemm(false, true, m, n, k, &a, &b)
+                .chunks(n)
+                .flat_map(|row| {
+                    row.iter()
+                        .zip(&bias)
+                        .map(|(v, bb)| if relu { (v + bb).max(0.0) } else { v + bb })
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            let mut c = vec![f32::NAN; m * n];
+            gemm::gemm_bias_relu(
+                false,
+                true,
+                m,
+                n,
+                k,
+                1.0f32,
+                &f32v(&a),
+                &f32v(&b),
+                0.0,
+                &mut c,
+                Some(&f32v(&bias)),
+                relu,
+            );
+            assert_close_f32(
+                &format!("gemm_bias_relu {m}x{n}x{k} relu={relu}"),
+                &c,
+                &want,
+                2e-5,
             );
         }
     }

@@ -1,11 +1,8 @@
 //! Linear layer `y = relu?(x·wᵀ + b)`, `w [out, in]` (PyTorch layout).
 use super::float::Float;
-use super::gemm::gemm;
+use super::gemm::{gemm, gemm_bias_relu};
 use super::reduce::col_sum;
 use rayon::prelude::*;
-
-/// Rows per rayon task in the elementwise epilogues.
-const EPI_ROWS: usize = 64;
 
 /// Forward: `y [n, dout] = relu?(x [n, din] · w [dout, din]ᵀ + b)`.
 #[allow(clippy::too_many_arguments)]
@@ -19,27 +16,10 @@ pub fn linear_forward<F: Float>(
     dout: usize,
     y: &mut [F],
 ) {
-    gemm(false, true, n, dout, din, F::ONE, x, w, F::ZERO, y);
     if let Some(b) = b {
         assert_eq!(b.len(), dout, "linear: bias length");
     }
-    if b.is_none() && !relu {
-        return;
-    }
-    y.par_chunks_mut(EPI_ROWS * dout.max(1)).for_each(|rows| {
-        for row in rows.chunks_mut(dout) {
-            if let Some(b) = b {
-                for (v, bb) in row.iter_mut().zip(b) {
-                    *v += *bb;
-                }
-            }
-            if relu {
-                for v in row.iter_mut() {
-                    *v = v.max(F::ZERO);
-                }
-            }
-        }
-    });
+    gemm_bias_relu(false, true, n, dout, din, F::ONE, x, w, F::ZERO, y, b, relu);
 }
 
 /// `dz = dy · 1[y > 0]` (the ReLU's gradient given its output).
