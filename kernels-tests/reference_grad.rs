@@ -79,6 +79,11 @@ fn assert_close_f32(name: &str, got: &[f32], want: &[f64], tol: f64) {
 
 // ---------------------------------------------------------------- GEMM
 
+/// Tolerance (relative to max(1, |want|)) of an f32 product with depth k.
+fn f32_tol(k: usize) -> f64 {
+    1e-7 * k.max(10) as f64
+}
+
 fn naive_gemm(ta: bool, tb: bool, m: usize, n: usize, k: usize, a: &[f64], b: &[f64]) -> Vec<f64> {
     let mut c = vec![0.0; m * n];
     for i in 0..m {
@@ -127,18 +132,23 @@ fn gemm_matches_naive_every_layout_and_awkward_shape() {
                 let bf: Vec<f32> = b.iter().map(|&v| v as f32).collect();
                 let mut cf: Vec<f32> = c0.iter().map(|&v| v as f32).collect();
                 gemm::gemm(ta, tb, m, n, k, 0.5f32, &af, &bf, 2.0f32, &mut cf);
-                // f32 accumulation over k terms of size ≤ 1: error ≲ k·2⁻²⁴.
+                // f32 sums of k products in [-1, 1]: rounding error ≲ k·2⁻²⁴ ≈ k·6e-8.
                 assert_close_f32(
                     &format!("gemm f32 {m}x{n}x{k} ta={ta} tb={tb}"),
                     &cf,
                     &want,
-                    1e-5,
+                    f32_tol(k),
                 );
                 // beta = 0 ignores whatever C held (NaN included).
                 let mut cn = vec![f32::NAN; m * n];
                 gemm::gemm(ta, tb, m, n, k, 1.0f32, &af, &bf, 0.0f32, &mut cn);
                 let plain = naive_gemm(ta, tb, m, n, k, &a, &b);
-                assert_close_f32(&format!("gemm f32 beta=0 {m}x{n}x{k}"), &cn, &plain, 1e-5);
+                assert_close_f32(
+                    &format!("gemm f32 beta=0 {m}x{n}x{k}"),
+                    &cn,
+                    &plain,
+                    f32_tol(k),
+                );
             }
         }
     }
@@ -1183,7 +1193,7 @@ fn gemm_bias_relu_f32_matches_naive() {
                 &format!("gemm_bias_relu {m}x{n}x{k} relu={relu}"),
                 &c,
                 &want,
-                2e-5,
+                f32_tol(k),
             );
         }
     }
