@@ -181,11 +181,13 @@ fn use_avx512<F: Float>(m: usize, n: usize) -> bool {
         false
     }
 }
-
 /// A BLIS-style f32 GEMM with a 14×32 AVX-512 micro-kernel (28 zmm
-/// accumulators). B is packed once into 32-column panels; rayon tasks own
-/// disjoint blocks of C's rows and pack their own A; K is walked in KC blocks
-/// in order, so every output element sees the same sums for any thread count.
+/// accumulators). B is used in place when stored `[k, n]` and packed once
+/// into 32-column panels when stored transposed; A is read in place (strided
+/// broadcasts; only a short last micro-panel is packed). Each rayon task owns
+/// a block of C's rows and sweeps each 14-row A micro-panel (it stays in L1)
+/// across every B panel. K is walked in KC blocks in order, so each
+/// output element sees the same sums for any thread count or block size.
 #[cfg(target_arch = "x86_64")]
 pub mod avx512 {
     use rayon::prelude::*;
@@ -193,73 +195,55 @@ pub mod avx512 {
 
     pub const MR: usize = 14;
     pub const NR: usize = 32;
-    /// K block: a 32-column B micro-panel of KC rows (32 KiB) stays in L1.
-    pub const KC: usize = 256;
-    /// Largest row block per task (A block MC×KC = 344 KiB in L2).
-    const MC_MAX: usize = 24 * MR;
+    /// K block: a 14×KC A micro-panel (7 KiB) and a KC×32 B slab (16 KiB) in L1.
+    pub const KC: usize = 128;
+    /// Row-block bounds per task (the block sizes do not change the bits).
+    const MC_SHORT_K: usize = 24 * MR;
+    const MC_LONG_K: usize = 146 * MR;
 
-    /// `B` (stored `[k, n]`, or `[n, k]` when `tb`) as ceil(n/NR) panels of
-    /// `[k][NR]`, zero-padded past column n.
-    fn pack_b(tb: bool, n: usize, k: usize, b: &[f32]) -> Vec<f32> {
+    /// `B` stored `[n, k]` as ceil(n/NR) panels of `[k][NR]`, zero-padded past column n.
+    fn pack_bt(n: usize, k: usize, b: &[f32]) -> Vec<f32> {
         let panels = n.div_ceil(NR);
         let mut bp = vec![0.0f32; panels * k * NR];
         bp.par_chunks_mut(k * NR).enumerate().for_each(|(jp, dst)| {
             let j0 = jp * NR;
-            let w = NR.min(n - j0);
-            if tb {
-                for j in 0..w {
-                    let src = &b[(j0 + j) * k..(j0 + j + 1) * k];
-                    for (p, &v) in src.iter().enumerate() {
-                        dst[p * NR + j] = v;
-                    }
-                }
-            } else {
-                for p in 0..k {
-                    dst[p * NR..p * NR + w].copy_from_slice(&b[p * n + j0..p * n + j0 + w]);
+            for j in 0..NR.min(n - j0) {
+                for (p, &v) in b[(j0 + j) * k..(j0 + j + 1) * k].iter().enumerate() {
+                    dst[p * NR + j] = v;
                 }
             }
         });
         bp
     }
 
-    /// Rows `i0..i0+mc`, depths `p0..p0+kc` of `A` (stored `[m, k]`, or `[k, m]`
-    /// when `ta`) as MR-row micro-panels `[kc][MR]`, zero-padded past row m.
+    /// Rows `r0..r0+h` (h ≤ MR), depths `p0..p0+kc` of `A` (stored `[m, k]`, or
+    /// `[k, m]` when `ta`) as one micro-panel `[kc][MR]`, zero past row h.
     #[allow(clippy::too_many_arguments)]
     fn pack_a(
         ta: bool,
         m: usize,
         k: usize,
         a: &[f32],
-        i0: usize,
-        mc: usize,
+        r0: usize,
+        h: usize,
         p0: usize,
         kc: usize,
         dst: &mut [f32],
     ) {
-        for (ip, panel) in dst[..mc.div_ceil(MR) * kc * MR]
-            .chunks_mut(kc * MR)
-            .enumerate()
-        {
-            let r0 = i0 + ip * MR;
-            let h = MR.min(i0 + mc - r0);
-            if ta {
-                for p in 0..kc {
-                    let src = &a[(p0 + p) * m + r0..(p0 + p) * m + r0 + h];
-                    panel[p * MR..p * MR + h].copy_from_slice(src);
-                    panel[p * MR + h..(p + 1) * MR].fill(0.0);
-                }
-            } else {
-                for i in 0..MR {
-                    if i < h {
-                        let src = &a[(r0 + i) * k + p0..(r0 + i) * k + p0 + kc];
-                        for (p, &v) in src.iter().enumerate() {
-                            panel[p * MR + i] = v;
-                        }
-                    } else {
-                        for p in 0..kc {
-                            panel[p * MR + i] = 0.0;
-                        }
-                    }
+        if ta {
+            for p in 0..kc {
+                let src = &a[(p0 + p) * m + r0..(p0 + p) * m + r0 + h];
+                dst[p * MR..p * MR + h].copy_from_slice(src);
+                dst[p * MR + h..(p + 1) * MR].fill(0.0);
+            }
+        } else {
+            if h < MR {
+                dst[..kc * MR].fill(0.0);
+            }
+            for i in 0..h {
+                let src = &a[(r0 + i) * k + p0..(r0 + i) * k + p0 + kc];
+                for (p, &v) in src.iter().enumerate() {
+                    dst[p * MR + i] = v;
                 }
             }
         }
@@ -273,19 +257,40 @@ pub mod avx512 {
         relu: bool,
     }
 
-    /// `acc = Σ_p a[p][0..14] ⊗ b[p][0..32]`, then the tile of C at `c` (row
-    /// stride `ldc`, `rows × cols` valid) becomes `alpha·acc + beta·C`
-    /// (`beta == 0`: C is not read).
+    /// Column masks for the two 16-lane halves of a tile `cols` wide.
+    fn col_masks(cols: usize) -> (__mmask16, __mmask16) {
+        let m0 = if cols >= 16 {
+            0xffff
+        } else {
+            ((1u32 << cols) - 1) as u16
+        };
+        let m1 = if cols >= 32 {
+            0xffff
+        } else if cols > 16 {
+            ((1u32 << (cols - 16)) - 1) as u16
+        } else {
+            0
+        };
+        (m0, m1)
+    }
+
+    /// `acc = Σ_p a[i·rsa + p·csa] ⊗ b[p·ldb .. p·ldb + 32]` (lanes past `cols`
+    /// read as zero), then the tile of C at `c` (row stride `ldc`, `rows × cols`
+    /// valid) becomes `alpha·acc + beta·C` (`beta == 0`: C is not read), then
+    /// the epilogue.
     ///
     /// # Safety
-    /// AVX-512F must be available; `a` holds `kc·MR`, `b` `kc·NR` floats, and
-    /// the valid tile of C is in bounds.
+    /// AVX-512F must be available; `a` holds the MR×kc strided panel, `b` the first
+    /// `cols` floats of each of its `kc` rows, and the valid tile of C is in bounds.
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     unsafe fn micro(
         kc: usize,
         a: *const f32,
+        rsa: usize,
+        csa: usize,
         b: *const f32,
+        ldb: usize,
         c: *mut f32,
         ldc: usize,
         alpha: f32,
@@ -297,64 +302,51 @@ pub mod avx512 {
         // Ask for this tile of C now so the misses overlap the K loop.
         for i in 0..rows {
             let cr = c.add(i * ldc) as *const i8;
-            _mm_prefetch::<_MM_HINT_T0>(cr);
-            _mm_prefetch::<_MM_HINT_T0>(cr.add(64));
-            _mm_prefetch::<_MM_HINT_T0>(cr.add(4 * cols - 4));
+            _mm_prefetch::<_MM_HINT_T1>(cr);
+            _mm_prefetch::<_MM_HINT_T1>(cr.wrapping_add(64));
+            _mm_prefetch::<_MM_HINT_T1>(cr.add(4 * cols - 4));
         }
+        let (m0, m1) = col_masks(cols);
         let mut acc = [[_mm512_setzero_ps(); 2]; MR];
         macro_rules! fma_row {
             ($b0:ident, $b1:ident, $ap:ident, $($i:literal)*) => {$(
-                let ai = _mm512_set1_ps(*$ap.add($i));
+                let ai = _mm512_set1_ps(*$ap.add($i * rsa));
                 acc[$i][0] = _mm512_fmadd_ps(ai, $b0, acc[$i][0]);
                 acc[$i][1] = _mm512_fmadd_ps(ai, $b1, acc[$i][1]);
             )*};
         }
         let (mut ap, mut bp) = (a, b);
         for _ in 0..kc {
-            let b0 = _mm512_loadu_ps(bp);
-            let b1 = _mm512_loadu_ps(bp.add(16));
+            let b0 = _mm512_maskz_loadu_ps(m0, bp);
+            let b1 = _mm512_maskz_loadu_ps(m1, bp.wrapping_add(16));
             fma_row!(b0, b1, ap, 0 1 2 3 4 5 6 7 8 9 10 11 12 13);
-            ap = ap.add(MR);
-            bp = bp.add(NR);
+            ap = ap.wrapping_add(csa);
+            bp = bp.wrapping_add(ldb);
         }
         let va = _mm512_set1_ps(alpha);
         let vb = _mm512_set1_ps(beta);
-        // Column masks for the two halves of a (possibly partial) tile row.
-        let m0: __mmask16 = if cols >= 16 {
-            0xffff
-        } else {
-            ((1u32 << cols) - 1) as u16
-        };
-        let m1: __mmask16 = if cols >= 32 {
-            0xffff
-        } else if cols > 16 {
-            ((1u32 << (cols - 16)) - 1) as u16
-        } else {
-            0
-        };
         for (i, row) in acc.iter().enumerate().take(rows) {
             let cr = c.add(i * ldc);
             let mut r0 = _mm512_mul_ps(va, row[0]);
             let mut r1 = _mm512_mul_ps(va, row[1]);
             if beta != 0.0 {
                 r0 = _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(m0, cr), r0);
-                r1 = _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(m1, cr.add(16)), r1);
+                r1 = _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(m1, cr.wrapping_add(16)), r1);
             }
             if !ep.bias.is_null() {
                 r0 = _mm512_add_ps(r0, _mm512_maskz_loadu_ps(m0, ep.bias));
-                r1 = _mm512_add_ps(r1, _mm512_maskz_loadu_ps(m1, ep.bias.add(16)));
+                r1 = _mm512_add_ps(r1, _mm512_maskz_loadu_ps(m1, ep.bias.wrapping_add(16)));
             }
             if ep.relu {
                 r0 = _mm512_max_ps(r0, _mm512_setzero_ps());
                 r1 = _mm512_max_ps(r1, _mm512_setzero_ps());
             }
             _mm512_mask_storeu_ps(cr, m0, r0);
-            _mm512_mask_storeu_ps(cr.add(16), m1, r1);
+            _mm512_mask_storeu_ps(cr.wrapping_add(16), m1, r1);
         }
     }
 
     /// Row-major `C = alpha·op(A)·op(B) + beta·C` (see `super::gemm`).
-    /// Callers check AVX-512F first.
     #[allow(clippy::too_many_arguments)]
     pub fn sgemm(
         ta: bool,
@@ -387,6 +379,10 @@ pub mod avx512 {
         bias: Option<&[f32]>,
         relu: bool,
     ) {
+        assert!(
+            std::arch::is_x86_feature_detected!("avx512f"),
+            "sgemm: AVX-512F missing"
+        );
         assert_eq!(a.len(), m * k, "sgemm: A length");
         assert_eq!(b.len(), k * n, "sgemm: B length");
         assert_eq!(c.len(), m * n, "sgemm: C length");
@@ -394,53 +390,75 @@ pub mod avx512 {
             assert_eq!(bias.len(), n, "sgemm: bias length");
         }
         assert!(m > 0 && n > 0 && k > 0, "sgemm: empty product");
-        assert!(
-            std::arch::is_x86_feature_detected!("avx512f"),
-            "sgemm: AVX-512F missing"
-        );
-        let bp = pack_b(tb, n, k, b);
-        // Enough row blocks to keep every thread busy; MC does not change the bits.
-        let tasks = 4 * rayon::current_num_threads();
-        let mc = m.div_ceil(tasks).div_ceil(MR).clamp(1, MC_MAX / MR) * MR;
+        // B panel jp at depth p starts at bsrc[jp·pstride + p·ldb].
+        let packed;
+        let (bsrc, ldb, pstride): (&[f32], usize, usize) = if tb {
+            packed = pack_bt(n, k, b);
+            (&packed, NR, k * NR)
+        } else {
+            (b, n, NR)
+        };
+        // A long K streams B once per task: fewer, taller row blocks then.
+        let threads = rayon::current_num_threads();
+        let (tasks, mc_max) = if k >= 2048 {
+            (threads, MC_LONG_K)
+        } else {
+            (4 * threads, MC_SHORT_K)
+        };
+        let mc = m.div_ceil(tasks).div_ceil(MR).clamp(1, mc_max / MR) * MR;
         let panels = n.div_ceil(NR);
         c.par_chunks_mut(mc * n)
             .enumerate()
             .for_each(|(blk, cblk)| {
                 let i0 = blk * mc;
                 let mcb = cblk.len() / n;
-                let mut ap = vec![0.0f32; mcb.div_ceil(MR) * MR * KC.min(k)];
+                let mut ap = vec![0.0f32; KC.min(k) * MR];
                 for p0 in (0..k).step_by(KC) {
                     let kc = KC.min(k - p0);
-                    pack_a(ta, m, k, a, i0, mcb, p0, kc, &mut ap);
                     let beta_blk = if p0 == 0 { beta } else { 1.0 };
                     let last = p0 + kc == k;
-                    for jp in 0..panels {
-                        let j0 = jp * NR;
-                        let cols = NR.min(n - j0);
-                        let bpanel = &bp[jp * k * NR + p0 * NR..jp * k * NR + (p0 + kc) * NR];
-                        for ip in 0..mcb.div_ceil(MR) {
-                            let rows = MR.min(mcb - ip * MR);
-                            let apanel = &ap[ip * kc * MR..(ip + 1) * kc * MR];
-                            // SAFETY: AVX-512F asserted above; the panels hold kc·MR
-                            // and kc·NR floats; the tile lies inside this C block.
+                    for ip in 0..mcb.div_ceil(MR) {
+                        let rows = MR.min(mcb - ip * MR);
+                        let r0 = i0 + ip * MR;
+                        // Full micro-panels are read in place (row i, depth p at
+                        // i·rsa + p·csa); only a short last panel is packed.
+                        let (apan, rsa, csa) = if rows < MR {
+                            pack_a(ta, m, k, a, r0, rows, p0, kc, &mut ap);
+                            (&ap[..], 1, MR)
+                        } else if ta {
+                            (&a[p0 * m + r0..], 1, m)
+                        } else {
+                            (&a[r0 * k + p0..], k, 1)
+                        };
+                        for jp in 0..panels {
+                            let j0 = jp * NR;
+                            let cols = NR.min(n - j0);
+                            let ep = Epilogue {
+                                bias: match bias {
+                                    Some(bv) if last => bv[j0..].as_ptr(),
+                                    _ => std::ptr::null(),
+                                },
+                                relu: relu && last,
+                            };
+                            // SAFETY: AVX-512F asserted above; the A panel has MR rows
+                            // of kc depths at these strides inside `a` (or `ap`);
+                            // the B rows p0..p0+kc of this panel have `cols` valid
+                            // floats from this offset; the tile lies inside this C block.
                             unsafe {
                                 micro(
                                     kc,
-                                    apanel.as_ptr(),
-                                    bpanel.as_ptr(),
+                                    apan.as_ptr(),
+                                    rsa,
+                                    csa,
+                                    bsrc.as_ptr().add(jp * pstride + p0 * ldb),
+                                    ldb,
                                     cblk.as_mut_ptr().add(ip * MR * n + j0),
                                     n,
                                     alpha,
                                     beta_blk,
                                     rows,
                                     cols,
-                                    Epilogue {
-                                        bias: match bias {
-                                            Some(bv) if last => bv.as_ptr().add(j0),
-                                            _ => std::ptr::null(),
-                                        },
-                                        relu: relu && last,
-                                    },
+                                    ep,
                                 );
                             }
                         }
