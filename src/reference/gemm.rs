@@ -2,7 +2,13 @@
 //! row-major slices. Every product runs its K loop in order for each output
 //! element and splits only output tiles between threads, so results do not
 //! depend on the thread count.
+//!
+//! f32 on a CPU with AVX-512F takes our own packed GEMM (`avx512`, a 14×32
+//! micro-kernel; measured faster than matrixmultiply at the linear shapes,
+//! see `bench_linear_forward`); everything else (f64, narrow outputs, other
+//! CPUs) goes through matrixmultiply.
 use super::float::Float;
+use rayon::prelude::*;
 
 /// `C [m, n] = alpha · op(A) · op(B) + beta · C`, all row-major.
 /// `A` is stored `[m, k]`, or `[k, m]` when `ta`; `B` is stored `[k, n]`, or
@@ -19,6 +25,26 @@ pub fn gemm<F: Float>(
     b: &[F],
     beta: F,
     c: &mut [F],
+) {
+    gemm_bias_relu(ta, tb, m, n, k, alpha, a, b, beta, c, None, false)
+}
+
+/// `gemm`, then `C[i, j] += bias[j]` and ReLU when asked: fused into the
+/// AVX-512 path's final store, a separate parallel pass otherwise.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_bias_relu<F: Float>(
+    ta: bool,
+    tb: bool,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: F,
+    a: &[F],
+    b: &[F],
+    beta: F,
+    c: &mut [F],
+    bias: Option<&[F]>,
+    relu: bool,
 ) {
     assert_eq!(
         a.len(),
@@ -38,19 +64,87 @@ pub fn gemm<F: Float>(
         "gemm: C has {} values, want {m}x{n}",
         c.len()
     );
+    if let Some(bias) = bias {
+        assert_eq!(
+            bias.len(),
+            n,
+            "gemm: bias has {} values, want {n}",
+            bias.len()
+        );
+    }
     if m == 0 || n == 0 {
+        return;
+    }
+    #[cfg(target_arch = "x86_64")]
+    if k > 0 && use_avx512::<F>(m, n) {
+        // SAFETY: F is f32 (checked by TypeId in use_avx512), so the casts
+        // only rename the element type.
+        let cast =
+            |s: &[F]| unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) };
+        let (a32, b32) = (cast(a), cast(b));
+        let bias32 = bias.map(cast);
+        let c32 = unsafe { std::slice::from_raw_parts_mut(c.as_mut_ptr() as *mut f32, c.len()) };
+        let to32 = |v: F| v.to_f64() as f32;
+        avx512::sgemm_bias_relu(
+            ta,
+            tb,
+            m,
+            n,
+            k,
+            to32(alpha),
+            a32,
+            b32,
+            to32(beta),
+            c32,
+            bias32,
+            relu,
+        );
         return;
     }
     if k == 0 {
         for v in c.iter_mut() {
             *v = if beta == F::ZERO { F::ZERO } else { *v * beta };
         }
-        return;
+    } else {
+        gemm_matrixmultiply(ta, tb, m, n, k, alpha, a, b, beta, c);
     }
+    if bias.is_some() || relu {
+        c.par_chunks_mut(64 * n).for_each(|rows| {
+            for row in rows.chunks_mut(n) {
+                if let Some(bias) = bias {
+                    for (v, &bb) in row.iter_mut().zip(bias) {
+                        *v += bb;
+                    }
+                }
+                if relu {
+                    for v in row.iter_mut() {
+                        *v = v.max(F::ZERO);
+                    }
+                }
+            }
+        });
+    }
+}
+
+/// The portable path: matrixmultiply's sgemm/dgemm over strided views
+/// (its threads split output blocks; K runs in order).
+#[allow(clippy::too_many_arguments)]
+fn gemm_matrixmultiply<F: Float>(
+    ta: bool,
+    tb: bool,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: F,
+    a: &[F],
+    b: &[F],
+    beta: F,
+    c: &mut [F],
+) {
     let (rsa, csa) = if ta { (1, m as isize) } else { (k as isize, 1) };
     let (rsb, csb) = if tb { (1, k as isize) } else { (n as isize, 1) };
-    // SAFETY: the lengths were checked above against the strides chosen here,
-    // and `c` is a distinct &mut borrow.
+    // SAFETY: the caller checked the lengths against these strides, and `c`
+    // is a distinct &mut borrow.
     unsafe {
         F::gemm_raw(
             m,
@@ -69,4 +163,374 @@ pub fn gemm<F: Float>(
             1,
         );
     }
+}
+
+/// Whether this call takes the AVX-512 path (f32, the CPU has AVX-512F, and
+/// the output is at least one full micro-tile wide and tall).
+fn use_avx512<F: Float>(m: usize, n: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::any::TypeId::of::<F>() == std::any::TypeId::of::<f32>()
+            && m >= avx512::MR
+            && n >= avx512::NR
+            && std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (m, n);
+        false
+    }
+}
+/// A BLIS-style f32 GEMM with a 14×32 AVX-512 micro-kernel (28 zmm
+/// accumulators). B is used in place when stored `[k, n]` and packed once
+/// into 32-column panels when stored transposed; A is read in place (strided
+/// broadcasts; only a short last micro-panel is packed). Each rayon task owns
+/// a block of C's rows and sweeps each 14-row A micro-panel (it stays in L1)
+/// across every B panel. K is walked in KC blocks in order, so each
+/// output element sees the same sums for any thread count or block size.
+#[cfg(target_arch = "x86_64")]
+pub mod avx512 {
+    use rayon::prelude::*;
+    use std::arch::x86_64::*;
+
+    pub const MR: usize = 14;
+    pub const NR: usize = 32;
+    /// K block: a 14×KC A micro-panel (7 KiB) and a KC×32 B slab (16 KiB) in L1.
+    pub const KC: usize = 128;
+    /// Row-block bounds per task (the block sizes do not change the bits).
+    const MC_SHORT_K: usize = 24 * MR;
+    const MC_LONG_K: usize = 146 * MR;
+
+    /// `B` stored `[n, k]` as ceil(n/NR) panels of `[k][NR]`, zero-padded past column n.
+    fn pack_bt(n: usize, k: usize, b: &[f32]) -> Vec<f32> {
+        let panels = n.div_ceil(NR);
+        let mut bp = vec![0.0f32; panels * k * NR];
+        bp.par_chunks_mut(k * NR).enumerate().for_each(|(jp, dst)| {
+            let j0 = jp * NR;
+            for j in 0..NR.min(n - j0) {
+                for (p, &v) in b[(j0 + j) * k..(j0 + j + 1) * k].iter().enumerate() {
+                    dst[p * NR + j] = v;
+                }
+            }
+        });
+        bp
+    }
+
+    /// Rows `r0..r0+h` (h ≤ MR), depths `p0..p0+kc` of `A` (stored `[m, k]`, or
+    /// `[k, m]` when `ta`) as one micro-panel `[kc][MR]`, zero past row h.
+    #[allow(clippy::too_many_arguments)]
+    fn pack_a(
+        ta: bool,
+        m: usize,
+        k: usize,
+        a: &[f32],
+        r0: usize,
+        h: usize,
+        p0: usize,
+        kc: usize,
+        dst: &mut [f32],
+    ) {
+        if ta {
+            for p in 0..kc {
+                let src = &a[(p0 + p) * m + r0..(p0 + p) * m + r0 + h];
+                dst[p * MR..p * MR + h].copy_from_slice(src);
+                dst[p * MR + h..(p + 1) * MR].fill(0.0);
+            }
+        } else {
+            if h < MR {
+                dst[..kc * MR].fill(0.0);
+            }
+            for i in 0..h {
+                let src = &a[(r0 + i) * k + p0..(r0 + i) * k + p0 + kc];
+                for (p, &v) in src.iter().enumerate() {
+                    dst[p * MR + i] = v;
+                }
+            }
+        }
+    }
+
+    /// What the last K block adds after `alpha·acc + beta·C`: a per-column
+    /// bias (null: none; else it points at this tile's first column) and ReLU.
+    #[derive(Clone, Copy)]
+    struct Epilogue {
+        bias: *const f32,
+        relu: bool,
+    }
+
+    /// Column masks for the two 16-lane halves of a tile `cols` wide.
+    fn col_masks(cols: usize) -> (__mmask16, __mmask16) {
+        let m0 = if cols >= 16 {
+            0xffff
+        } else {
+            ((1u32 << cols) - 1) as u16
+        };
+        let m1 = if cols >= 32 {
+            0xffff
+        } else if cols > 16 {
+            ((1u32 << (cols - 16)) - 1) as u16
+        } else {
+            0
+        };
+        (m0, m1)
+    }
+
+    /// `acc = Σ_p a[i·rsa + p·csa] ⊗ b[p·ldb .. p·ldb + 32]` (lanes past `cols`
+    /// read as zero), then the tile of C at `c` (row stride `ldc`, `rows × cols`
+    /// valid) becomes `alpha·acc + beta·C` (`beta == 0`: C is not read), then
+    /// the epilogue.
+    ///
+    /// # Safety
+    /// AVX-512F must be available; `a` holds the MR×kc strided panel, `b` the first
+    /// `cols` floats of each of its `kc` rows, and the valid tile of C is in bounds.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn micro(
+        kc: usize,
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        b: *const f32,
+        ldb: usize,
+        c: *mut f32,
+        ldc: usize,
+        alpha: f32,
+        beta: f32,
+        rows: usize,
+        cols: usize,
+        ep: Epilogue,
+    ) {
+        // Ask for this tile of C now so the misses overlap the K loop.
+        for i in 0..rows {
+            let cr = c.add(i * ldc) as *const i8;
+            _mm_prefetch::<_MM_HINT_T1>(cr);
+            _mm_prefetch::<_MM_HINT_T1>(cr.wrapping_add(64));
+            _mm_prefetch::<_MM_HINT_T1>(cr.add(4 * cols - 4));
+        }
+        let (m0, m1) = col_masks(cols);
+        let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+        macro_rules! fma_row {
+            ($b0:ident, $b1:ident, $ap:ident, $($i:literal)*) => {$(
+                let ai = _mm512_set1_ps(*$ap.add($i * rsa));
+                acc[$i][0] = _mm512_fmadd_ps(ai, $b0, acc[$i][0]);
+                acc[$i][1] = _mm512_fmadd_ps(ai, $b1, acc[$i][1]);
+            )*};
+        }
+        let (mut ap, mut bp) = (a, b);
+        for _ in 0..kc {
+            let b0 = _mm512_maskz_loadu_ps(m0, bp);
+            let b1 = _mm512_maskz_loadu_ps(m1, bp.wrapping_add(16));
+            fma_row!(b0, b1, ap, 0 1 2 3 4 5 6 7 8 9 10 11 12 13);
+            ap = ap.wrapping_add(csa);
+            bp = bp.wrapping_add(ldb);
+        }
+        let va = _mm512_set1_ps(alpha);
+        let vb = _mm512_set1_ps(beta);
+        for (i, row) in acc.iter().enumerate().take(rows) {
+            let cr = c.add(i * ldc);
+            let mut r0 = _mm512_mul_ps(va, row[0]);
+            let mut r1 = _mm512_mul_ps(va, row[1]);
+            if beta != 0.0 {
+                r0 = _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(m0, cr), r0);
+                r1 = _mm512_fmadd_ps(vb, _mm512_maskz_loadu_ps(m1, cr.wrapping_add(16)), r1);
+            }
+            if !ep.bias.is_null() {
+                r0 = _mm512_add_ps(r0, _mm512_maskz_loadu_ps(m0, ep.bias));
+                r1 = _mm512_add_ps(r1, _mm512_maskz_loadu_ps(m1, ep.bias.wrapping_add(16)));
+            }
+            if ep.relu {
+                r0 = _mm512_max_ps(r0, _mm512_setzero_ps());
+                r1 = _mm512_max_ps(r1, _mm512_setzero_ps());
+            }
+            _mm512_mask_storeu_ps(cr, m0, r0);
+            _mm512_mask_storeu_ps(cr.wrapping_add(16), m1, r1);
+        }
+    }
+
+    /// Row-major `C = alpha·op(A)·op(B) + beta·C` (see `super::gemm`).
+    #[allow(clippy::too_many_arguments)]
+    pub fn sgemm(
+        ta: bool,
+        tb: bool,
+        m: usize,
+        n: usize,
+        k: usize,
+        alpha: f32,
+        a: &[f32],
+        b: &[f32],
+        beta: f32,
+        c: &mut [f32],
+    ) {
+        sgemm_bias_relu(ta, tb, m, n, k, alpha, a, b, beta, c, None, false)
+    }
+
+    /// `sgemm`, then `+ bias[col]` and ReLU fused into the final store.
+    #[allow(clippy::too_many_arguments)]
+    pub fn sgemm_bias_relu(
+        ta: bool,
+        tb: bool,
+        m: usize,
+        n: usize,
+        k: usize,
+        alpha: f32,
+        a: &[f32],
+        b: &[f32],
+        beta: f32,
+        c: &mut [f32],
+        bias: Option<&[f32]>,
+        relu: bool,
+    ) {
+        assert!(
+            std::arch::is_x86_feature_detected!("avx512f"),
+            "sgemm: AVX-512F missing"
+        );
+        assert_eq!(a.len(), m * k, "sgemm: A length");
+        assert_eq!(b.len(), k * n, "sgemm: B length");
+        assert_eq!(c.len(), m * n, "sgemm: C length");
+        if let Some(bias) = bias {
+            assert_eq!(bias.len(), n, "sgemm: bias length");
+        }
+        assert!(m > 0 && n > 0 && k > 0, "sgemm: empty product");
+        // B panel jp at depth p starts at bsrc[jp·pstride + p·ldb].
+        let packed;
+        let (bsrc, ldb, pstride): (&[f32], usize, usize) = if tb {
+            packed = pack_bt(n, k, b);
+            (&packed, NR, k * NR)
+        } else {
+            (b, n, NR)
+        };
+        // A long K streams B once per task: fewer, taller row blocks then.
+        let threads = rayon::current_num_threads();
+        let (tasks, mc_max) = if k >= 2048 {
+            (threads, MC_LONG_K)
+        } else {
+            (4 * threads, MC_SHORT_K)
+        };
+        let mc = m.div_ceil(tasks).div_ceil(MR).clamp(1, mc_max / MR) * MR;
+        let panels = n.div_ceil(NR);
+        c.par_chunks_mut(mc * n)
+            .enumerate()
+            .for_each(|(blk, cblk)| {
+                let i0 = blk * mc;
+                let mcb = cblk.len() / n;
+                let mut ap = vec![0.0f32; KC.min(k) * MR];
+                for p0 in (0..k).step_by(KC) {
+                    let kc = KC.min(k - p0);
+                    let beta_blk = if p0 == 0 { beta } else { 1.0 };
+                    let last = p0 + kc == k;
+                    for ip in 0..mcb.div_ceil(MR) {
+                        let rows = MR.min(mcb - ip * MR);
+                        let r0 = i0 + ip * MR;
+                        // Full micro-panels are read in place (row i, depth p at
+                        // i·rsa + p·csa); only a short last panel is packed.
+                        let (apan, rsa, csa) = if rows < MR {
+                            pack_a(ta, m, k, a, r0, rows, p0, kc, &mut ap);
+                            (&ap[..], 1, MR)
+                        } else if ta {
+                            (&a[p0 * m + r0..], 1, m)
+                        } else {
+                            (&a[r0 * k + p0..], k, 1)
+                        };
+                        for jp in 0..panels {
+                            let j0 = jp * NR;
+                            let cols = NR.min(n - j0);
+                            let ep = Epilogue {
+                                bias: match bias {
+                                    Some(bv) if last => bv[j0..].as_ptr(),
+                                    _ => std::ptr::null(),
+                                },
+                                relu: relu && last,
+                            };
+                            // SAFETY: AVX-512F asserted above; the A panel has MR rows
+                            // of kc depths at these strides inside `a` (or `ap`);
+                            // the B rows p0..p0+kc of this panel have `cols` valid
+                            // floats from this offset; the tile lies inside this C block.
+                            unsafe {
+                                micro(
+                                    kc,
+                                    apan.as_ptr(),
+                                    rsa,
+                                    csa,
+                                    bsrc.as_ptr().add(jp * pstride + p0 * ldb),
+                                    ldb,
+                                    cblk.as_mut_ptr().add(ip * MR * n + j0),
+                                    n,
+                                    alpha,
+                                    beta_blk,
+                                    rows,
+                                    cols,
+                                    ep,
+                                );
+                            }
+                        }
+                    }
+                }
+            });
+    }
+}
+
+/// One timed GEMM variant at the linear-forward layout `y = x·wᵀ`.
+#[derive(Clone, Debug)]
+pub struct GemmTiming {
+    /// What ran: "linear+bias", "gemm" (our dispatch) or "matrixmultiply".
+    pub path: &'static str,
+    pub ms: f64,
+    pub gflops: f64,
+}
+
+/// Times the linear forward `[n × din] · [dout × din]ᵀ + b` (f32) three ways,
+/// interleaved, median of `repeats` after one warm-up: our linear (bias fused
+/// where the AVX-512 path runs), our `gemm` alone, and matrixmultiply's sgemm
+/// alone. For `bench kernels` and the speed figures in the README.
+pub fn bench_linear_forward(n: usize, din: usize, dout: usize, repeats: usize) -> Vec<GemmTiming> {
+    use std::time::Instant;
+    let x: Vec<f32> = (0..n * din)
+        .map(|i| ((i * 7919) % 1000) as f32 * 1e-3 - 0.5)
+        .collect();
+    let w: Vec<f32> = (0..dout * din)
+        .map(|i| ((i * 104729) % 1000) as f32 * 1e-3 - 0.5)
+        .collect();
+    let b: Vec<f32> = (0..dout).map(|i| i as f32 * 1e-3).collect();
+    let mut y = vec![0.0f32; n * dout];
+    let flops = 2.0 * n as f64 * din as f64 * dout as f64;
+    let run = |v: usize, y: &mut [f32]| match v {
+        0 => gemm_bias_relu(
+            false,
+            true,
+            n,
+            dout,
+            din,
+            1.0f32,
+            &x,
+            &w,
+            0.0,
+            y,
+            Some(&b),
+            false,
+        ),
+        1 => gemm(false, true, n, dout, din, 1.0f32, &x, &w, 0.0, y),
+        _ => gemm_matrixmultiply(false, true, n, dout, din, 1.0f32, &x, &w, 0.0, y),
+    };
+    let mut times: [Vec<f64>; 3] = Default::default();
+    for rep in 0..=repeats {
+        for (v, t) in times.iter_mut().enumerate() {
+            let t0 = Instant::now();
+            run(v, &mut y);
+            if rep > 0 {
+                t.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+        }
+    }
+    times
+        .iter_mut()
+        .zip(["linear+bias", "gemm", "matrixmultiply"])
+        .map(|(t, path)| {
+            t.sort_by(|a, b| a.total_cmp(b));
+            let ms = t[t.len() / 2];
+            GemmTiming {
+                path,
+                ms,
+                gflops: flops / (ms * 1e6),
+            }
+        })
+        .collect()
 }
