@@ -6,7 +6,7 @@
 //! reference through the same cases.
 //!
 //! Timing: one warm-up run, then the median of a few reps (fewer for slow
-//! cases). A rep is timed by GPU timestamp queries around its commands when
+//! cases; a case over 10 s is timed once, its first run). A rep is timed by GPU timestamp queries around its commands when
 //! the adapter has them, else by wall time around a full sync.
 //!
 //! GFLOPS counts the multiply-adds of the products as 2 flops each, plus the
@@ -117,6 +117,10 @@ fn rand_t<B: Backend>(be: &B, r: &mut rand_chacha::ChaCha8Rng, shape: &[usize]) 
     be.upload(&v, shape)
 }
 
+/// A case slower than this (ms) is timed once, without a warm-up, so the
+/// default run stays within minutes on the software adapter.
+const SLOW_MS: f64 = 10_000.0;
+
 /// Times `f` (which records work and drops its outputs): warm-up, then the
 /// median of up to 5 reps within about 3 s.
 fn time<B: Timed>(be: &B, mut f: impl FnMut()) -> f64 {
@@ -130,6 +134,10 @@ fn time<B: Timed>(be: &B, mut f: impl FnMut()) -> f64 {
         dev.unwrap_or_else(|| t0.elapsed().as_secs_f64() * 1e3)
     };
     let warm = once(&mut f);
+    if warm > SLOW_MS {
+        // First-use costs (pipeline compile, pool allocation) are small next to this.
+        return warm;
+    }
     let reps = if warm > 1500.0 {
         1
     } else {
