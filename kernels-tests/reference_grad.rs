@@ -79,6 +79,11 @@ fn assert_close_f32(name: &str, got: &[f32], want: &[f64], tol: f64) {
 
 // ---------------------------------------------------------------- GEMM
 
+/// Tolerance (relative to max(1, |want|)) of an f32 product with depth k.
+fn f32_tol(k: usize) -> f64 {
+    1e-7 * k.max(10) as f64
+}
+
 fn naive_gemm(ta: bool, tb: bool, m: usize, n: usize, k: usize, a: &[f64], b: &[f64]) -> Vec<f64> {
     let mut c = vec![0.0; m * n];
     for i in 0..m {
@@ -106,6 +111,9 @@ fn gemm_matches_naive_every_layout_and_awkward_shape() {
         (1000, 19, 3),
         (37, 130, 128),
         (5, 1024, 128),
+        (15, 33, 300),
+        (61, 97, 513),
+        (14, 32, 1),
     ] {
         for ta in [false, true] {
             for tb in [false, true] {
@@ -124,18 +132,23 @@ fn gemm_matches_naive_every_layout_and_awkward_shape() {
                 let bf: Vec<f32> = b.iter().map(|&v| v as f32).collect();
                 let mut cf: Vec<f32> = c0.iter().map(|&v| v as f32).collect();
                 gemm::gemm(ta, tb, m, n, k, 0.5f32, &af, &bf, 2.0f32, &mut cf);
-                // f32 accumulation over k terms of size ≤ 1: error ≲ k·2⁻²⁴.
+                // f32 sums of k products in [-1, 1]: rounding error ≲ k·2⁻²⁴ ≈ k·6e-8.
                 assert_close_f32(
                     &format!("gemm f32 {m}x{n}x{k} ta={ta} tb={tb}"),
                     &cf,
                     &want,
-                    1e-5,
+                    f32_tol(k),
                 );
                 // beta = 0 ignores whatever C held (NaN included).
                 let mut cn = vec![f32::NAN; m * n];
                 gemm::gemm(ta, tb, m, n, k, 1.0f32, &af, &bf, 0.0f32, &mut cn);
                 let plain = naive_gemm(ta, tb, m, n, k, &a, &b);
-                assert_close_f32(&format!("gemm f32 beta=0 {m}x{n}x{k}"), &cn, &plain, 1e-5);
+                assert_close_f32(
+                    &format!("gemm f32 beta=0 {m}x{n}x{k}"),
+                    &cn,
+                    &plain,
+                    f32_tol(k),
+                );
             }
         }
     }
@@ -1132,6 +1145,55 @@ fn results_are_bit_identical_across_rayon_thread_counts() {
                 same,
                 "output {k} differs between 1 and {} threads",
                 [1, 2, 3][t]
+            );
+        }
+    }
+}
+
+#[test]
+fn gemm_bias_relu_f32_matches_naive() {
+    let mut r = rng(15);
+    // Shapes that take the AVX-512 path where the CPU has it (m ≥ 14, n ≥ 32),
+    // with K past one 256-deep block so the epilogue must run exactly once.
+    for &(m, n, k) in &[
+        (14usize, 32usize, 1usize),
+        (29, 70, 300),
+        (100, 33, 600),
+        (7, 40, 9),
+    ] {
+        let a = randn(&mut r, m * k);
+        let b = randn(&mut r, n * k);
+        let bias = randn(&mut r, n);
+        for relu in [false, true] {
+            let want: Vec<f64> = naive_gemm(false, true, m, n, k, &a, &b)
+                .chunks(n)
+                .flat_map(|row| {
+                    row.iter()
+                        .zip(&bias)
+                        .map(|(v, bb)| if relu { (v + bb).max(0.0) } else { v + bb })
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            let mut c = vec![f32::NAN; m * n];
+            gemm::gemm_bias_relu(
+                false,
+                true,
+                m,
+                n,
+                k,
+                1.0f32,
+                &f32v(&a),
+                &f32v(&b),
+                0.0,
+                &mut c,
+                Some(&f32v(&bias)),
+                relu,
+            );
+            assert_close_f32(
+                &format!("gemm_bias_relu {m}x{n}x{k} relu={relu}"),
+                &c,
+                &want,
+                f32_tol(k),
             );
         }
     }

@@ -104,6 +104,33 @@ fn linear_matches_reference() {
 }
 
 #[test]
+fn other_kernel_family_matches_reference() {
+    // The adapter picks one kernel family for matmul and layer norm (vec4
+    // register tiles and a row per invocation on CPU adapters,
+    // workgroup-shared tiles and row trees elsewhere); run the other too.
+    let p = Pair::new();
+    let direct = p.gpu.rt.cpu_style();
+    p.gpu.rt.set_cpu_style(!direct);
+    for (i, &(n, din, dout)) in [
+        (1, 4, 8),
+        (13, 128, 129),
+        (129, 64, 64),
+        (1000, 17, 33),
+        (3000, 40, 24),
+    ]
+    .iter()
+    .enumerate()
+    {
+        linear_case(&p, 150 + i as u64, n, din, dout, i % 2 == 0, i % 3 == 0);
+    }
+    lora_case(&p, 160, 129, 128, 384, 8, true);
+    mlp_case(&p, 161, 129, 128, 1024, 128);
+    for (i, &(n, d)) in [(1, 1), (7, 128), (1000, 200)].iter().enumerate() {
+        layernorm_case(&p, 170 + i as u64, n, d);
+    }
+}
+
+#[test]
 fn linear_chunked_matches_reference() {
     // 64 KiB bindings: rows, split-K pieces and column sums all in several chunks.
     let p = Pair::chunked(CAP);
@@ -207,6 +234,9 @@ fn attention_matches_reference() {
     }
     attention_case(&p, 399, 2, 12, 128, 2, 0);
     attention_case(&p, 398, 2, 12, 12, 3, 0);
+    // Head widths that are not a multiple of 4 take the scalar kernels.
+    attention_case(&p, 396, 3, 12, 6, 2, 0);
+    attention_case(&p, 395, 2, 20, 15, 3, 8);
     let c = Pair::chunked(CAP);
     assert!(
         c.gpu
