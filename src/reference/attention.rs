@@ -8,6 +8,7 @@
 //! A query whose keys are all padding would be NaN in PyTorch; here its
 //! probabilities and context are zero (no real robot has zero limbs, and the
 //! prefix tokens are never masked, so this only guards against NaNs).
+use super::elementwise::{axpy, dot};
 use super::float::Float;
 use rayon::prelude::*;
 
@@ -54,8 +55,7 @@ pub fn attention_forward<F: Float>(
                             F::NEG_INFINITY
                         } else {
                             let k = &base[j * 3 * d + d + h * dh..j * 3 * d + d + (h + 1) * dh];
-                            let dot: F = q.iter().zip(k).map(|(&a, &c)| a * c).sum();
-                            dot * scale
+                            dot(q, k) * scale
                         };
                         mx = mx.max(prow[j]);
                     }
@@ -79,10 +79,11 @@ pub fn attention_forward<F: Float>(
                         if p == F::ZERO {
                             continue;
                         }
-                        let v = &base[j * 3 * d + 2 * d + h * dh..j * 3 * d + 2 * d + (h + 1) * dh];
-                        for (o, &vv) in out.iter_mut().zip(v) {
-                            *o += p * vv;
-                        }
+                        axpy(
+                            out,
+                            p,
+                            &base[j * 3 * d + 2 * d + h * dh..j * 3 * d + 2 * d + (h + 1) * dh],
+                        );
                     }
                 }
             }
@@ -129,7 +130,7 @@ pub fn attention_backward<F: Float>(
                     let mut dot_pdp = F::ZERO;
                     for j in 0..s {
                         let v = &base[j * 3 * d + vo..j * 3 * d + vo + dh];
-                        let dp: F = g.iter().zip(v).map(|(&a, &c)| a * c).sum();
+                        let dp = dot(g, v);
                         ds[j] = dp;
                         dot_pdp += prow[j] * dp;
                     }
@@ -143,13 +144,18 @@ pub fn attention_backward<F: Float>(
                         if p == F::ZERO && dsj == F::ZERO {
                             continue;
                         }
-                        for c in 0..dh {
-                            let kj = base[j * 3 * d + ko + c];
-                            let qi = base[i * 3 * d + qo + c];
-                            gb[j * 3 * d + vo + c] += p * g[c];
-                            gb[i * 3 * d + qo + c] += dsj * kj;
-                            gb[j * 3 * d + ko + c] += dsj * qi;
-                        }
+                        let (ri, rj) = (i * 3 * d, j * 3 * d);
+                        axpy(&mut gb[rj + vo..rj + vo + dh], p, g);
+                        axpy(
+                            &mut gb[ri + qo..ri + qo + dh],
+                            dsj,
+                            &base[rj + ko..rj + ko + dh],
+                        );
+                        axpy(
+                            &mut gb[rj + ko..rj + ko + dh],
+                            dsj,
+                            &base[ri + qo..ri + qo + dh],
+                        );
                     }
                 }
             }

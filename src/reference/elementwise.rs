@@ -146,3 +146,38 @@ pub fn masked_token_mean_backward<F: Float>(
     });
     dx
 }
+
+/// Lanes of the fixed-order dot product below.
+const DOT_LANES: usize = 8;
+
+/// `Σ a_i b_i` over `DOT_LANES` interleaved partial sums added in lane order:
+/// a fixed order (so deterministic) that the compiler can vectorise.
+#[inline]
+pub fn dot<F: Float>(a: &[F], b: &[F]) -> F {
+    debug_assert_eq!(a.len(), b.len());
+    let mut acc = [F::ZERO; DOT_LANES];
+    let mut ca = a.chunks_exact(DOT_LANES);
+    let mut cb = b.chunks_exact(DOT_LANES);
+    for (x, y) in (&mut ca).zip(&mut cb) {
+        for l in 0..DOT_LANES {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut s = F::ZERO;
+    for v in acc {
+        s += v;
+    }
+    for (x, y) in ca.remainder().iter().zip(cb.remainder()) {
+        s += *x * *y;
+    }
+    s
+}
+
+/// `y += alpha · x`.
+#[inline]
+pub fn axpy<F: Float>(y: &mut [F], alpha: F, x: &[F]) {
+    debug_assert_eq!(x.len(), y.len());
+    for (o, &v) in y.iter_mut().zip(x) {
+        *o += alpha * v;
+    }
+}
