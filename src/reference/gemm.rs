@@ -4,9 +4,11 @@
 //! depend on the thread count.
 //!
 //! f32 on a CPU with AVX-512F takes our own packed GEMM (`avx512`, a 14×32
-//! micro-kernel; measured faster than matrixmultiply at the linear shapes,
-//! see `bench_linear_forward`); everything else (f64, narrow outputs, other
-//! CPUs) goes through matrixmultiply.
+//! micro-kernel): on the 2-core AVX-512 dev machine it matched or beat
+//! matrixmultiply (whose sgemm has no AVX-512 kernel) at the linear forward
+//! and dx shapes, and roughly matched PyTorch's CPU GEMM at the forward (see
+//! `bench_linear_forward`). Everything else (f64, outputs narrower than 32 or
+//! shorter than 14, other CPUs) goes through matrixmultiply.
 use super::float::Float;
 use rayon::prelude::*;
 
@@ -182,9 +184,9 @@ fn use_avx512<F: Float>(m: usize, n: usize) -> bool {
     }
 }
 /// A BLIS-style f32 GEMM with a 14×32 AVX-512 micro-kernel (28 zmm
-/// accumulators). B is used in place when stored `[k, n]` and packed once
-/// into 32-column panels when stored transposed; A is read in place (strided
-/// broadcasts; only a short last micro-panel is packed). Each rayon task owns
+/// accumulators). B is packed once into contiguous 32-column panels; A stored
+/// `[m, k]` is read in place (strided broadcasts), A stored `[k, m]` and a
+/// short last micro-panel are copied into a 14-row panel. Each rayon task owns
 /// a block of C's rows and sweeps each 14-row A micro-panel (it stays in L1)
 /// across every B panel. K is walked in KC blocks in order, so each
 /// output element sees the same sums for any thread count or block size.
@@ -201,15 +203,23 @@ pub mod avx512 {
     const MC_SHORT_K: usize = 24 * MR;
     const MC_LONG_K: usize = 146 * MR;
 
-    /// `B` stored `[n, k]` as ceil(n/NR) panels of `[k][NR]`, zero-padded past column n.
-    fn pack_bt(n: usize, k: usize, b: &[f32]) -> Vec<f32> {
+    /// `B` (stored `[k, n]`, or `[n, k]` when `tb`) as ceil(n/NR) contiguous
+    /// panels of `[k][NR]`, zero-padded past column n.
+    fn pack_b(tb: bool, n: usize, k: usize, b: &[f32]) -> Vec<f32> {
         let panels = n.div_ceil(NR);
         let mut bp = vec![0.0f32; panels * k * NR];
         bp.par_chunks_mut(k * NR).enumerate().for_each(|(jp, dst)| {
             let j0 = jp * NR;
-            for j in 0..NR.min(n - j0) {
-                for (p, &v) in b[(j0 + j) * k..(j0 + j + 1) * k].iter().enumerate() {
-                    dst[p * NR + j] = v;
+            let w = NR.min(n - j0);
+            if tb {
+                for j in 0..w {
+                    for (p, &v) in b[(j0 + j) * k..(j0 + j + 1) * k].iter().enumerate() {
+                        dst[p * NR + j] = v;
+                    }
+                }
+            } else {
+                for p in 0..k {
+                    dst[p * NR..p * NR + w].copy_from_slice(&b[p * n + j0..p * n + j0 + w]);
                 }
             }
         });
@@ -390,14 +400,10 @@ pub mod avx512 {
             assert_eq!(bias.len(), n, "sgemm: bias length");
         }
         assert!(m > 0 && n > 0 && k > 0, "sgemm: empty product");
-        // B panel jp at depth p starts at bsrc[jp·pstride + p·ldb].
-        let packed;
-        let (bsrc, ldb, pstride): (&[f32], usize, usize) = if tb {
-            packed = pack_bt(n, k, b);
-            (&packed, NR, k * NR)
-        } else {
-            (b, n, NR)
-        };
+        // Packed B panels are contiguous: a strided [k, n] B with n a
+        // multiple of 128 floats would crowd a few L1 sets instead.
+        let packed = pack_b(tb, n, k, b);
+        let (bsrc, ldb, pstride): (&[f32], usize, usize) = (&packed, NR, k * NR);
         // A long K streams B once per task: fewer, taller row blocks then.
         let threads = rayon::current_num_threads();
         let (tasks, mc_max) = if k >= 2048 {
@@ -420,13 +426,13 @@ pub mod avx512 {
                     for ip in 0..mcb.div_ceil(MR) {
                         let rows = MR.min(mcb - ip * MR);
                         let r0 = i0 + ip * MR;
-                        // Full micro-panels are read in place (row i, depth p at
-                        // i·rsa + p·csa); only a short last panel is packed.
-                        let (apan, rsa, csa) = if rows < MR {
+                        // A stored [m, k] is read in place (row i, depth p at i·rsa +
+                        // p·csa). Stored [k, m], its depths are m apart (often a multiple
+                        // of 4 KiB, which thrashes one L1 set), so it is copied into a
+                        // contiguous panel, as is a short last panel.
+                        let (apan, rsa, csa) = if rows < MR || ta {
                             pack_a(ta, m, k, a, r0, rows, p0, kc, &mut ap);
                             (&ap[..], 1, MR)
-                        } else if ta {
-                            (&a[p0 * m + r0..], 1, m)
                         } else {
                             (&a[r0 * k + p0..], k, 1)
                         };
