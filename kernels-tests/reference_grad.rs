@@ -1198,3 +1198,108 @@ fn gemm_bias_relu_f32_matches_naive() {
         }
     }
 }
+
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn avx512_sgemm_every_layout_matches_naive() {
+    // `gemm` routes some layouts elsewhere; this drives the AVX-512 kernel
+    // directly. Without AVX-512F there is nothing of ours to test (matrixmultiply
+    // is covered above), and the test says so.
+    if !std::arch::is_x86_feature_detected!("avx512f") {
+        eprintln!("avx512_sgemm: this CPU has no AVX-512F; the kernel is not used here");
+        return;
+    }
+    let mut r = rng(16);
+    for &(m, n, k) in &[
+        (14usize, 32usize, 1usize),
+        (15, 33, 300),
+        (61, 97, 129),
+        (28, 64, 7),
+    ] {
+        for ta in [false, true] {
+            for tb in [false, true] {
+                let a = randn(&mut r, m * k);
+                let b = randn(&mut r, k * n);
+                let c0 = randn(&mut r, m * n);
+                let want: Vec<f64> = naive_gemm(ta, tb, m, n, k, &a, &b)
+                    .iter()
+                    .zip(&c0)
+                    .map(|(p, c)| 1.5 * p - c)
+                    .collect();
+                let mut c = f32v(&c0);
+                gemm::avx512::sgemm(ta, tb, m, n, k, 1.5, &f32v(&a), &f32v(&b), -1.0, &mut c);
+                assert_close_f32(
+                    &format!("avx512 {m}x{n}x{k} ta={ta} tb={tb}"),
+                    &c,
+                    &want,
+                    f32_tol(k),
+                );
+            }
+        }
+    }
+}
+
+/// FNV-1a over the bits of every battery output.
+fn battery_hash() -> u64 {
+    let mut h = 0xcbf29ce484222325u64;
+    for out in battery() {
+        for v in out {
+            for byte in v.to_bits().to_le_bytes() {
+                h = (h ^ byte as u64).wrapping_mul(0x100000001b3);
+            }
+        }
+    }
+    h
+}
+
+/// Prints the battery's hash; `..._across_process_thread_settings` runs this
+/// test in child processes under different thread settings.
+#[test]
+fn battery_hash_for_subprocess() {
+    println!("BATTERY_HASH={:016x}", battery_hash());
+}
+
+#[test]
+fn results_are_bit_identical_across_process_thread_settings() {
+    // matrixmultiply sizes its own thread pool from MATMUL_NUM_THREADS once per
+    // process, and rayon's global pool reads RAYON_NUM_THREADS, so each setting
+    // needs its own process.
+    let exe = std::env::current_exe().expect("test binary path");
+    let hashes: Vec<String> = ["1", "2", "3"]
+        .iter()
+        .map(|t| {
+            let out = std::process::Command::new(&exe)
+                .args([
+                    "--exact",
+                    "battery_hash_for_subprocess",
+                    "--nocapture",
+                    "--test-threads=1",
+                ])
+                .env("RAYON_NUM_THREADS", t)
+                .env("MATMUL_NUM_THREADS", t)
+                .output()
+                .expect("run the test binary");
+            let text = String::from_utf8_lossy(&out.stdout).to_string();
+            assert!(
+                out.status.success(),
+                "child with {t} threads failed: {text}"
+            );
+            text.lines()
+                .find_map(|l| {
+                    l.split("BATTERY_HASH=")
+                        .nth(1)
+                        .map(|h| h.chars().take(16).collect::<String>())
+                })
+                .unwrap_or_else(|| panic!("no hash from the child with {t} threads: {text}"))
+        })
+        .collect();
+    assert!(
+        hashes.iter().all(|h| h == &hashes[0]),
+        "hashes differ across thread settings: {hashes:?}"
+    );
+    assert_eq!(
+        hashes[0],
+        format!("{:016x}", battery_hash()),
+        "child and parent disagree"
+    );
+}

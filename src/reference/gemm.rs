@@ -78,7 +78,7 @@ pub fn gemm_bias_relu<F: Float>(
         return;
     }
     #[cfg(target_arch = "x86_64")]
-    if k > 0 && use_avx512::<F>(m, n) {
+    if k > 0 && use_avx512::<F>(ta, m, n) {
         // SAFETY: F is f32 (checked by TypeId in use_avx512), so the casts
         // only rename the element type.
         let cast =
@@ -167,22 +167,26 @@ fn gemm_matrixmultiply<F: Float>(
     }
 }
 
-/// Whether this call takes the AVX-512 path (f32, the CPU has AVX-512F, and
-/// the output is at least one full micro-tile wide and tall).
-fn use_avx512<F: Float>(m: usize, n: usize) -> bool {
+/// Whether this call takes the AVX-512 path: f32, the CPU has AVX-512F, the
+/// output is at least one full micro-tile wide and tall, and A is not stored
+/// transposed (the `xᵀ·dy` weight-gradient layout, K = rows: matrixmultiply
+/// was faster there in 5 of 6 paired runs).
+fn use_avx512<F: Float>(ta: bool, m: usize, n: usize) -> bool {
     #[cfg(target_arch = "x86_64")]
     {
         std::any::TypeId::of::<F>() == std::any::TypeId::of::<f32>()
+            && !ta
             && m >= avx512::MR
             && n >= avx512::NR
             && std::arch::is_x86_feature_detected!("avx512f")
     }
     #[cfg(not(target_arch = "x86_64"))]
     {
-        let _ = (m, n);
+        let _ = (ta, m, n);
         false
     }
 }
+
 /// A BLIS-style f32 GEMM with a 14×32 AVX-512 micro-kernel (28 zmm
 /// accumulators). B is packed once into contiguous 32-column panels; A stored
 /// `[m, k]` is read in place (strided broadcasts), A stored `[k, m]` and a
