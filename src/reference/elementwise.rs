@@ -181,3 +181,24 @@ pub fn axpy<F: Float>(y: &mut [F], alpha: F, x: &[F]) {
         *o += alpha * v;
     }
 }
+
+/// `Σ f(i)` for `i < n` over `DOT_LANES` interleaved partial sums, in the
+/// same fixed order as `dot`.
+#[inline]
+pub fn lane_sum<F: Float>(n: usize, f: impl Fn(usize) -> F) -> F {
+    let mut acc = [F::ZERO; DOT_LANES];
+    let full = n / DOT_LANES * DOT_LANES;
+    for base in (0..full).step_by(DOT_LANES) {
+        for (l, a) in acc.iter_mut().enumerate() {
+            *a += f(base + l);
+        }
+    }
+    let mut s = F::ZERO;
+    for v in acc {
+        s += v;
+    }
+    for i in full..n {
+        s += f(i);
+    }
+    s
+}

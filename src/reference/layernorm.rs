@@ -1,4 +1,5 @@
 //! Layer norm over the last dimension, affine, eps 1e-5 (PyTorch's).
+use super::elementwise::{dot, lane_sum};
 use super::float::Float;
 use super::reduce::col_sum_map;
 use rayon::prelude::*;
@@ -36,8 +37,8 @@ pub fn layernorm_forward<F: Float>(
                 let row = t * ROWS_PER_TASK + i;
                 let xr = &x[row * c..(row + 1) * c];
                 // Two passes: mean, then the centred variance (biased, as PyTorch).
-                let m = xr.iter().copied().sum::<F>() * inv_c;
-                let var = xr.iter().map(|&v| (v - m) * (v - m)).sum::<F>() * inv_c;
+                let m = lane_sum(c, |i| xr[i]) * inv_c;
+                let var = lane_sum(c, |i| (xr[i] - m) * (xr[i] - m)) * inv_c;
                 let r = F::ONE / (var + eps).sqrt();
                 for ((o, &v), (&g, &b)) in yr.iter_mut().zip(xr).zip(gamma.iter().zip(beta)) {
                     *o = (v - m) * r * g + b;
@@ -76,14 +77,8 @@ pub fn layernorm_backward<F: Float>(
                 let gr = &dy[row * c..(row + 1) * c];
                 let (m, r) = (mean[row], rstd[row]);
                 // dx = rstd · (dxhat − mean(dxhat) − xhat · mean(dxhat · xhat)).
-                let mut s1 = F::ZERO;
-                let mut s2 = F::ZERO;
-                for ((&v, &g), &ga) in xr.iter().zip(gr).zip(gamma) {
-                    let dxh = g * ga;
-                    s1 += dxh;
-                    s2 += dxh * (v - m) * r;
-                }
-                let (s1, s2) = (s1 * inv_c, s2 * inv_c);
+                let s1 = dot(gr, gamma) * inv_c;
+                let s2 = lane_sum(c, |i| gr[i] * gamma[i] * (xr[i] - m) * r) * inv_c;
                 for (((o, &v), &g), &ga) in dxr.iter_mut().zip(xr).zip(gr).zip(gamma) {
                     let xh = (v - m) * r;
                     *o = r * (g * ga - s1 - xh * s2);
