@@ -1079,7 +1079,8 @@ fn battery() -> Vec<Vec<f32>> {
     let dy = up(&be, &randn(&mut r, n * ff), &[b, s, ff]);
     let lg = be.linear_backward(&x, &w, Some(&y), &dy, true, true, true, true);
     let gam = up(&be, &randn(&mut r, d), &[d]);
-    let (ln, saved) = be.layernorm(&x, &gam, &bias.clone_prefix(d));
+    let beta = up(&be, &randn(&mut r, d), &[d]);
+    let (ln, saved) = be.layernorm(&x, &gam, &beta);
     let dx = up(&be, &randn(&mut r, n * d), &[b, s, d]);
     let lng = be.layernorm_backward(&x, &gam, &saved, &dx, true);
     let qkv = up(&be, &randn(&mut r, n * 3 * d), &[b, s, 3 * d]);
@@ -1114,15 +1115,6 @@ fn battery() -> Vec<Vec<f32>> {
         eg.dpos.data,
         gn.data,
     ]
-}
-
-trait ClonePrefix {
-    fn clone_prefix(&self, k: usize) -> CpuTensor;
-}
-impl ClonePrefix for CpuTensor {
-    fn clone_prefix(&self, k: usize) -> CpuTensor {
-        CpuTensor::new(self.data[..k].to_vec(), &[k])
-    }
 }
 
 #[test]
