@@ -4,3 +4,6 @@ pub mod cli;
 pub mod env_cli;
 pub mod layout;
 pub mod morph_cli;
+pub mod physics;
+pub mod task;
+pub mod terrain;

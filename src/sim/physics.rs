@@ -1,0 +1,414 @@
+//! A UNIMAL robot in a rapier world: loading through rapier3d-mjcf, static
+//! ground / terrain colliders, torque actuation and stepping at the control
+//! rate (0.02 s, as Metamorph's MuJoCo 0.005 s × frame_skip 4).
+//!
+//! Joint model (chosen by measurement, see `PhysicsParams::default`): rapier
+//! multibodies (reduced coordinates), so hinge angles never drift apart and
+//! MuJoCo's per-DoF damping, armature and implicit stiffness spring (to 0)
+//! map onto the multibody's own damping / armature / spring vectors (the
+//! rapier3d-mjcf loader routes them there). Joint limits are rapier's hard
+//! multibody limits (MuJoCo's are soft, solimplimit "0 0.99 0.01": close to
+//! hard). Actuators apply `gear × clip(a, −1, 1)` as an explicit generalized
+//! force: the torque about the hinge axis on the child and its opposite on
+//! the parent, which the multibody maps through Jᵀ onto exactly that DoF.
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use rapier3d::prelude::*;
+use rapier3d_mjcf::{MjcfContactHooks, MjcfLoaderOptions, MjcfMultibodyOptions, MjcfRobot};
+
+/// Seconds per control step (policy action), as in Metamorph.
+pub const CONTROL_DT: f32 = 0.02;
+
+/// Solver settings per control step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PhysicsParams {
+    /// rapier steps per control step (collision detection runs once per step).
+    pub substeps: usize,
+    /// rapier's `num_solver_iterations` (its internal substeps) per step.
+    pub solver_iterations: usize,
+}
+
+impl Default for PhysicsParams {
+    /// Measured on the first 20 training robots (see the report in
+    /// README/physics notes): stable at 0.02 s with 1 step × 4 solver
+    /// iterations, the cheapest setting whose zero-action drop matches MuJoCo.
+    fn default() -> Self {
+        Self {
+            substeps: 1,
+            solver_iterations: 4,
+        }
+    }
+}
+
+/// One actuated hinge: where its torque goes and how its angle is read.
+#[derive(Clone, Debug)]
+pub struct ActuatedJoint {
+    /// MJCF joint name.
+    pub name: String,
+    /// Motor gear (torque = gear × clipped action).
+    pub gear: f32,
+    /// Parent rapier body (torso side) and child rapier body.
+    pub parent: RigidBodyHandle,
+    pub child: RigidBodyHandle,
+    /// The hinge axis in the child body's frame (rapier's joint X axis).
+    pub axis_in_child: Vector,
+    /// The multibody joint and its DoF index in the multibody's generalized
+    /// velocity vector.
+    pub joint: MultibodyJointHandle,
+    pub dof: usize,
+    /// Index of the MJCF body (file order, torso = 0) that this joint moves.
+    pub body_index: usize,
+}
+
+/// The rapier state of one robot plus whatever static geometry the task adds.
+#[derive(Clone)]
+pub struct World {
+    pub bodies: RigidBodySet,
+    pub colliders: ColliderSet,
+    pub impulse_joints: ImpulseJointSet,
+    pub multibody_joints: MultibodyJointSet,
+    pub islands: IslandManager,
+    pub broad_phase: BroadPhaseBvh,
+    pub narrow_phase: NarrowPhase,
+}
+
+/// A robot file loaded once and instantiated per environment by cloning.
+#[derive(Clone)]
+pub struct RobotTemplate {
+    pub path: PathBuf,
+    pub name: String,
+    /// The robot alone (no ground), at its MJCF rest pose.
+    pub world: World,
+    pub hooks: MjcfContactHooks,
+    pub gravity: Vector,
+    /// MJCF bodies in file order (torso first), intermediates left out.
+    pub body_handles: Vec<RigidBodyHandle>,
+    pub body_names: Vec<String>,
+    /// Actuators in `<actuator>` order.
+    pub actuators: Vec<ActuatedJoint>,
+    /// All robot colliders (so the task can tell robot from ground).
+    pub robot_colliders: Vec<ColliderHandle>,
+}
+
+impl RobotTemplate {
+    /// Load a UNIMAL MJCF file. Errors name the file.
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("{}: cannot read robot file", path.display()))?;
+        Self::from_str(&text, path)
+    }
+
+    /// Build from MJCF text; `path` is only used for messages and includes.
+    pub fn from_str(xml: &str, path: &Path) -> Result<Self> {
+        let ctx = || format!("{}: not a loadable MJCF robot", path.display());
+        roxmltree::Document::parse(xml)
+            .map_err(|e| anyhow::anyhow!("{e}"))
+            .with_context(ctx)?;
+        let base = path.parent().unwrap_or(Path::new("."));
+        let options = MjcfLoaderOptions::default();
+        let (robot, _model) = MjcfRobot::from_str(xml, options, base).with_context(ctx)?;
+        let gravity = robot.gravity;
+        let name = path
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+
+        // MJCF bodies (non-intermediate, world left out) in file order.
+        let mut mjcf_body_of_rapier: Vec<Option<usize>> = vec![None; robot.bodies.len()];
+        let mut body_names = Vec::new();
+        let mut mjcf_indices = Vec::new();
+        for (i, b) in robot.bodies.iter().enumerate().skip(1) {
+            if !b.is_intermediate {
+                mjcf_body_of_rapier[i] = Some(body_names.len());
+                body_names.push(b.name.clone().unwrap_or_else(|| format!("body{i}")));
+                mjcf_indices.push(i);
+            }
+        }
+        if body_names.is_empty() {
+            bail!("{}: no bodies under <worldbody>", path.display());
+        }
+        // The rapier body an intermediate belongs to is the next
+        // non-intermediate with the same MJCF body id.
+        let owner_of = |ri: usize| -> Option<usize> {
+            let id = robot.bodies[ri].mjcf_body_id;
+            (ri..robot.bodies.len())
+                .find(|&k| !robot.bodies[k].is_intermediate && robot.bodies[k].mjcf_body_id == id)
+                .and_then(|k| mjcf_body_of_rapier[k])
+        };
+        let joint_meta: Vec<(Option<String>, usize, usize, Vector)> = robot
+            .joints
+            .iter()
+            .map(|j| {
+                let axis = j.joint.local_frame2.rotation * Vector::X;
+                (j.name.clone(), j.link1, j.link2, axis)
+            })
+            .collect();
+        let actuator_meta: Vec<(String, Option<usize>, f32)> = robot
+            .actuators
+            .iter()
+            .map(|a| {
+                (
+                    a.actuator.name.clone().unwrap_or_default(),
+                    a.joint_index,
+                    a.actuator.gear[0] as f32,
+                )
+            })
+            .collect();
+        let owners: Vec<Option<usize>> = (0..robot.bodies.len()).map(owner_of).collect();
+        let excludes = !robot.contact_excludes.is_empty();
+
+        let mut world = World {
+            bodies: RigidBodySet::new(),
+            colliders: ColliderSet::new(),
+            impulse_joints: ImpulseJointSet::new(),
+            multibody_joints: MultibodyJointSet::new(),
+            islands: IslandManager::new(),
+            broad_phase: BroadPhaseBvh::default(),
+            narrow_phase: NarrowPhase::new(),
+        };
+        let robot_for_hooks = robot.clone();
+        let handles = robot.insert_using_multibody_joints(
+            &mut world.bodies,
+            &mut world.colliders,
+            &mut world.multibody_joints,
+            &mut world.impulse_joints,
+            MjcfMultibodyOptions::empty(),
+        );
+        let hooks = if excludes {
+            handles.contact_hooks(&robot_for_hooks)
+        } else {
+            MjcfContactHooks::new()
+        };
+        let body_handles: Vec<RigidBodyHandle> = mjcf_indices
+            .iter()
+            .map(|&i| handles.bodies[i].as_ref().map(|b| b.body))
+            .collect::<Option<Vec<_>>>()
+            .with_context(|| format!("{}: a body was not inserted", path.display()))?;
+        let robot_colliders: Vec<ColliderHandle> = handles
+            .bodies
+            .iter()
+            .flatten()
+            .flat_map(|b| b.colliders.iter().map(|c| c.handle))
+            .collect();
+        // Bodies can't sleep: an idle robot must keep integrating.
+        for (_, rb) in world.bodies.iter_mut() {
+            rb.activation_mut().normalized_linear_threshold = -1.0;
+            rb.activation_mut().angular_threshold = -1.0;
+        }
+
+        let mut actuators = Vec::new();
+        for (name, joint_index, gear) in actuator_meta {
+            let ji = joint_index
+                .with_context(|| format!("{}: actuator `{name}` drives no joint", path.display()))?;
+            let (jname, l1, l2, axis) = joint_meta[ji].clone();
+            let jh = handles.joints[ji].joint.with_context(|| {
+                format!("{}: joint of actuator `{name}` not in the multibody", path.display())
+            })?;
+            let (mb, link_id) = world
+                .multibody_joints
+                .get(jh)
+                .with_context(|| format!("{}: joint of `{name}` missing", path.display()))?;
+            let link = mb.link(link_id).expect("link of a live joint");
+            if link.joint().ndofs() != 1 {
+                bail!(
+                    "{}: actuator `{name}` drives a joint with {} DoFs (only hinges are supported)",
+                    path.display(),
+                    link.joint().ndofs()
+                );
+            }
+            let body_index = owners[l2]
+                .with_context(|| format!("{}: joint of `{name}` has no body", path.display()))?;
+            actuators.push(ActuatedJoint {
+                name: jname.unwrap_or_else(|| name.clone()),
+                gear,
+                parent: handles.joints[ji].link1,
+                child: handles.joints[ji].link2,
+                axis_in_child: axis,
+                joint: jh,
+                dof: link.assembly_id(),
+                body_index,
+            });
+            let _ = l1;
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            name,
+            world,
+            hooks,
+            gravity,
+            body_handles,
+            body_names,
+            actuators,
+            robot_colliders,
+        })
+    }
+
+    pub fn torso(&self) -> RigidBodyHandle {
+        self.body_handles[0]
+    }
+}
+
+/// A stepping rapier world for one environment.
+pub struct Sim {
+    pub world: World,
+    pipeline: PhysicsPipeline,
+    ccd: CCDSolver,
+    soft: SoftBodySet,
+    params: IntegrationParameters,
+    substeps: usize,
+    gravity: Vector,
+    /// Static colliders the task added (ground, terrain, walls, boxes).
+    pub statics: Vec<ColliderHandle>,
+    static_body: RigidBodyHandle,
+}
+
+impl Sim {
+    /// A fresh copy of the robot at rest, with no ground yet.
+    pub fn new(template: &RobotTemplate, p: PhysicsParams) -> Self {
+        let mut world = template.world.clone();
+        let static_body = world.bodies.insert(RigidBodyBuilder::fixed().build());
+        let mut params = IntegrationParameters::default();
+        params.dt = CONTROL_DT / p.substeps as f32;
+        params.num_solver_iterations = p.solver_iterations;
+        Self {
+            world,
+            pipeline: PhysicsPipeline::new(),
+            ccd: CCDSolver::new(),
+            soft: SoftBodySet::new(),
+            params,
+            substeps: p.substeps,
+            gravity: template.gravity,
+            statics: Vec::new(),
+            static_body,
+        }
+    }
+
+    /// Add a static collider (attached to the world's fixed body).
+    pub fn add_static(&mut self, c: Collider) -> ColliderHandle {
+        let h = self
+            .world
+            .colliders
+            .insert_with_parent(c, self.static_body, &mut self.world.bodies);
+        self.statics.push(h);
+        h
+    }
+
+    /// Remove every static collider the task added.
+    pub fn clear_statics(&mut self) {
+        for h in self.statics.drain(..) {
+            self.world.colliders.remove(
+                h,
+                &mut self.world.islands,
+                &mut self.world.bodies,
+                &mut self.soft,
+                true,
+            );
+        }
+    }
+
+    /// One control step: hold `torques[i]` (N·m, already gear × clip) on
+    /// actuator i for `CONTROL_DT`.
+    pub fn step(&mut self, template: &RobotTemplate, torques: &[f32]) {
+        let w = &mut self.world;
+        for &h in &template.body_handles {
+            w.bodies[h].reset_torques(false);
+        }
+        for a in &template.actuators {
+            w.bodies[a.child].reset_torques(false);
+            w.bodies[a.parent].reset_torques(false);
+        }
+        for (a, &t) in template.actuators.iter().zip(torques) {
+            let axis = *w.bodies[a.child].rotation() * a.axis_in_child;
+            w.bodies[a.child].add_torque(axis * t, false);
+            w.bodies[a.parent].add_torque(-axis * t, false);
+        }
+        for _ in 0..self.substeps {
+            self.pipeline.step(
+                self.gravity,
+                &self.params,
+                &mut w.islands,
+                &mut w.broad_phase,
+                &mut w.narrow_phase,
+                &mut w.bodies,
+                &mut w.colliders,
+                &mut w.impulse_joints,
+                &mut w.multibody_joints,
+                &mut self.soft,
+                &mut self.ccd,
+                &template.hooks,
+                &(),
+            );
+        }
+    }
+
+    /// Joint angle (rad, relative to the MJCF rest pose) and velocity.
+    pub fn joint_state(&self, a: &ActuatedJoint) -> (f32, f32) {
+        match self.world.multibody_joints.get(a.joint) {
+            Some((mb, link_id)) => {
+                let q = mb.link(link_id).map(|l| l.joint().coords()[3]).unwrap_or(0.0);
+                let v = mb.generalized_velocity()[a.dof];
+                (q, v)
+            }
+            None => (0.0, 0.0),
+        }
+    }
+
+    /// Put the robot at its rest pose with the torso at `torso_pose`, joint
+    /// angles `qpos` and joint velocities `qvel` (actuator order), all other
+    /// velocities zero.
+    pub fn set_state(
+        &mut self,
+        template: &RobotTemplate,
+        torso_pose: Pose,
+        qpos: &[f32],
+        qvel: &[f32],
+    ) {
+        let w = &mut self.world;
+        let torso = template.torso();
+        w.bodies[torso].set_position(torso_pose, true);
+        w.bodies[torso].set_linvel(Vector::ZERO, true);
+        w.bodies[torso].set_angvel(Vector::ZERO, true);
+        if let Some(link) = w.multibody_joints.rigid_body_link(torso) {
+            let mbi = link.multibody;
+            if let Some(mb) = w.multibody_joints.get_multibody_mut(mbi) {
+                mb.generalized_velocity_mut().fill(0.0);
+            }
+        }
+        for (i, a) in template.actuators.iter().enumerate() {
+            if let Some((mb, link_id)) = w.multibody_joints.get_mut(a.joint) {
+                let cur = mb.link(link_id).map(|l| l.joint().coords()[3]).unwrap_or(0.0);
+                let target = qpos.get(i).copied().unwrap_or(0.0);
+                if let Some(l) = mb.link_mut(link_id) {
+                    l.joint.apply_displacement(&[target - cur]);
+                }
+                mb.generalized_velocity_mut()[a.dof] = qvel.get(i).copied().unwrap_or(0.0);
+            }
+        }
+        if let Some(link) = w.multibody_joints.rigid_body_link(torso) {
+            let mbi = link.multibody;
+            if let Some(mb) = w.multibody_joints.get_multibody_mut(mbi) {
+                mb.forward_kinematics(&w.bodies, true);
+                mb.update_rigid_bodies(&mut w.bodies, false);
+            }
+        }
+        for (_, rb) in w.bodies.iter_mut() {
+            rb.reset_forces(false);
+            rb.reset_torques(false);
+        }
+    }
+
+    /// True when any robot body has a non-finite or absurd pose/velocity.
+    pub fn is_unstable(&self, template: &RobotTemplate) -> bool {
+        template.body_handles.iter().any(|&h| {
+            let rb = &self.world.bodies[h];
+            let t = rb.translation();
+            let v = rb.linvel();
+            let w = rb.angvel();
+            !(t.is_finite() && v.is_finite() && w.is_finite())
+                || t.abs().max_element() > 1.0e4
+                || v.length() > 1.0e3
+                || w.length() > 1.0e4
+        })
+    }
+}
