@@ -106,7 +106,8 @@ impl RobotTemplate {
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(ctx)?;
         let base = path.parent().unwrap_or(Path::new("."));
-        let options = MjcfLoaderOptions::default();
+        let mut options = MjcfLoaderOptions::default();
+        options.enable_joint_collisions = std::env::var("MA_PC").is_ok();
         let (robot, _model) = MjcfRobot::from_str(xml, options, base).with_context(ctx)?;
         let gravity = robot.gravity;
         let name = path
@@ -271,6 +272,9 @@ impl Sim {
         let mut params = IntegrationParameters::default();
         params.dt = CONTROL_DT / p.substeps as f32;
         params.num_solver_iterations = p.solver_iterations;
+        if let Ok(v) = std::env::var("MA_STAB") { params.num_internal_stabilization_iterations = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("MA_PRED") { params.normalized_prediction_distance = v.parse().unwrap(); }
+        if let Ok(v) = std::env::var("MA_PGS") { params.num_internal_pgs_iterations = v.parse().unwrap(); }
         Self {
             world,
             pipeline: PhysicsPipeline::new(),
