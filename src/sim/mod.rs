@@ -2,8 +2,11 @@
 
 pub mod cli;
 pub mod env_cli;
+pub mod generate;
 pub mod layout;
+pub mod mjcf;
 pub mod morph_cli;
+pub mod morphology;
 pub mod physics;
 pub mod task;
 pub mod terrain;
