@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 
 use super::physics::{PhysicsParams, RobotTemplate};
 use super::task::{Env, TaskKind};
-//TMP use super::vec_env::{list_robot_files, VecEnv};
+use super::vec_env::{list_robot_files, VecEnv};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ActionKind {
@@ -144,8 +144,6 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
     }
 }
 
-pub fn run_bench_env(_a: &BenchEnvArgs) -> Result<()> { bail!("tmp") }
-/*TMP
 pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
     if a.threads == 0 {
         bail!("--threads must be at least 1");
@@ -160,7 +158,7 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
         .context("building the rayon pool")?;
     let num_envs = (files.len() * a.envs_per_robot).max(a.threads);
     let p = params(a.substeps, a.iters);
-    let (steps_per_s, total) = pool.install(|| -> Result<(f64, usize)> {
+    let (steps_per_s, total, cpu_s, unstable) = pool.install(|| -> Result<(f64, usize, Option<f64>, u64)> {
         let mut venv = VecEnv::with_params(&files, a.task, num_envs, 0, p)?;
         // Envs i take robot i mod M so every robot is stepped.
         venv.assign_robots_round_robin();
@@ -168,6 +166,7 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
         let mut actions = vec![0.0f32; num_envs * super::layout::ACT_SLOTS];
         // Warm-up (page-in, first contacts).
         venv.step(&actions);
+        let c0 = process_cpu_seconds();
         let t0 = Instant::now();
         for _ in 0..a.steps {
             for x in actions.iter_mut() {
@@ -176,7 +175,11 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
             venv.step(&actions);
         }
         let dt = t0.elapsed().as_secs_f64();
-        Ok(((a.steps * num_envs) as f64 / dt, a.steps * num_envs))
+        let cpu = match (c0, process_cpu_seconds()) {
+            (Some(a), Some(b)) if b > a => Some(b - a),
+            _ => None,
+        };
+        Ok(((a.steps * num_envs) as f64 / dt, a.steps * num_envs, cpu, venv.unstable_episodes()))
     })?;
     let per_core = steps_per_s / a.threads as f64;
     if a.json {
@@ -190,6 +193,10 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
                 "num_envs": num_envs,
                 "env_steps": total,
                 "task": format!("{:?}", a.task).to_lowercase(),
+                // env steps per CPU-second: robust to other load on the machine
+                "per_cpu_s": cpu_s.map(|c| total as f64 / c),
+                "unstable_episodes": unstable,
+                "params": {"substeps": p.substeps, "solver_iterations": p.solver_iterations},
             })
         );
     } else {
@@ -204,4 +211,14 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
     Ok(())
 }
 
-TMP*/
+
+/// User + system CPU time of this process (all threads), from /proc.
+fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime, stime are 14, 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    Some((utime + stime) / 100.0)
+}

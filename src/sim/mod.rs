@@ -10,3 +10,5 @@ pub mod morphology;
 pub mod physics;
 pub mod task;
 pub mod terrain;
+pub mod observation;
+pub mod vec_env;

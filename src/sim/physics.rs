@@ -20,6 +20,12 @@ use rapier3d_mjcf::{MjcfContactHooks, MjcfLoaderOptions, MjcfMultibodyOptions, M
 /// Seconds per control step (policy action), as in Metamorph.
 pub const CONTROL_DT: f32 = 0.02;
 
+/// Friction on robot–robot contacts. MuJoCo's parent–child contacts sit
+/// 5 cm deep in soft penetration at every joint; rapier's rigid contacts
+/// there with the geoms' 0.7 turned into joint brakes (limbs stopped
+/// sagging: 15/20 drops within 0.1 m of MuJoCo; frictionless 17/20).
+pub const SELF_CONTACT_FRICTION: f32 = 0.0;
+
 /// Solver settings per control step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PhysicsParams {
@@ -30,13 +36,17 @@ pub struct PhysicsParams {
 }
 
 impl Default for PhysicsParams {
-    /// Measured on the first 20 training robots (see the report in
-    /// README/physics notes): stable at 0.02 s with 1 step × 4 solver
-    /// iterations, the cheapest setting whose zero-action drop matches MuJoCo.
+    /// Measured on the first 20 training robots (zero-action drop after 200
+    /// control steps vs MuJoCo; random-action stability on all 100): one
+    /// rapier step of 0.02 s with 1 solver iteration is stable (0 unstable
+    /// episodes in 100 robots × 1000 random steps) and puts 17/20 drops
+    /// within 0.1 m of MuJoCo; 2 iterations or 2 substeps give 19/20 at
+    /// ~1.5–2× the cost (the multibody mass matrix is rebuilt every
+    /// iteration), 4 iterations no better than 2.
     fn default() -> Self {
         Self {
             substeps: 1,
-            solver_iterations: 4,
+            solver_iterations: 1,
         }
     }
 }
@@ -107,7 +117,8 @@ impl RobotTemplate {
             .with_context(ctx)?;
         let base = path.parent().unwrap_or(Path::new("."));
         let mut options = MjcfLoaderOptions::default();
-        options.enable_joint_collisions = std::env::var("MA_PC").is_ok();
+        // MuJoCo collides parent and child (the files disable filterparent).
+        options.enable_joint_collisions = true;
         let (robot, _model) = MjcfRobot::from_str(xml, options, base).with_context(ctx)?;
         let gravity = robot.gravity;
         let name = path
@@ -250,6 +261,33 @@ impl RobotTemplate {
     }
 }
 
+/// MJCF `<contact><exclude>` filtering plus an optional friction override
+/// on robot–robot (self) contacts.
+pub struct RobotHooks<'a> {
+    pub mjcf: &'a MjcfContactHooks,
+    pub self_friction: Option<f32>,
+}
+
+impl PhysicsHooks for RobotHooks<'_> {
+    fn filter_contact_pair(&self, ctx: &PairFilterContext) -> Option<SolverFlags> {
+        self.mjcf.filter_contact_pair(ctx)
+    }
+
+    fn modify_solver_contacts(&self, ctx: &mut ContactModificationContext) {
+        self.mjcf.modify_solver_contacts(ctx);
+        if let Some(f) = self.self_friction {
+            let dynamic = |h: Option<RigidBodyHandle>| {
+                h.and_then(|h| ctx.bodies.get(h)).is_some_and(|b| b.is_dynamic())
+            };
+            if dynamic(ctx.rigid_body1) && dynamic(ctx.rigid_body2) {
+                if let Some(m) = ctx.rigid_mut() {
+                    *m.friction = f;
+                }
+            }
+        }
+    }
+}
+
 /// A stepping rapier world for one environment.
 pub struct Sim {
     pub world: World,
@@ -272,9 +310,6 @@ impl Sim {
         let mut params = IntegrationParameters::default();
         params.dt = CONTROL_DT / p.substeps as f32;
         params.num_solver_iterations = p.solver_iterations;
-        if let Ok(v) = std::env::var("MA_STAB") { params.num_internal_stabilization_iterations = v.parse().unwrap(); }
-        if let Ok(v) = std::env::var("MA_PRED") { params.normalized_prediction_distance = v.parse().unwrap(); }
-        if let Ok(v) = std::env::var("MA_PGS") { params.num_internal_pgs_iterations = v.parse().unwrap(); }
         Self {
             world,
             pipeline: PhysicsPipeline::new(),
@@ -340,7 +375,10 @@ impl Sim {
                 &mut w.multibody_joints,
                 &mut self.soft,
                 &mut self.ccd,
-                &template.hooks,
+                &RobotHooks {
+                    mjcf: &template.hooks,
+                    self_friction: Some(SELF_CONTACT_FRICTION),
+                },
                 &(),
             );
         }

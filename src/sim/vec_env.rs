@@ -1,0 +1,532 @@
+//! N environments over M robots, stepped in parallel with rayon, writing
+//! straight into contiguous f32 batch buffers in the layout the device
+//! buffers take (row-major, one row per environment; `bytemuck::cast_slice`
+//! them as they are).
+//!
+//! API (used by the PPO code):
+//! - `VecEnv::new(&files, task, num_envs, seed)` or
+//!   `VecEnv::from_robots(robots, task, num_envs, seed, params)`: env i starts
+//!   on robot i mod M; later resets draw the robot ∝ `set_robot_weights`.
+//! - `obs()` → [`BatchObs`]: `obs` [N, 12·52], `obs_padding_mask` [N, 12],
+//!   `act_padding_mask` [N, 24] (1.0 = padding), `hfield` [N, H] (H = 0 on
+//!   flat, `hfield_dim()` otherwise).
+//! - `step(&actions /* [N, 24], slot k = token k/2, joint k%2 */)` →
+//!   [`StepOutput`]: reward [N], terminated [N], truncated [N] (1.0/0.0), the
+//!   final observation (and its masks / hfield) of every env that finished
+//!   this step, taken before its auto-reset (rows of other envs are stale),
+//!   and the episodes that finished (env, robot, return, length).
+//!   `obs()` afterwards holds the first observation of the new episodes.
+//! - `unstable_episodes()`: episodes ended by a non-finite or exploding state
+//!   (they count as terminated; their final observation is zeroed).
+//!
+//! Every env has its own RNG stream (seed, env index), so results are
+//! bit-identical for any thread count; `step` runs in the current rayon pool
+//! (`pool.install(|| venv.step(..))` to choose the threads).
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use anyhow::{bail, Context, Result};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+
+use super::layout::{ACT_SLOTS, MAX_LIMBS, OBS_DIM};
+use super::morphology::Morphology;
+use super::observation::{write_obs, BodyState, ObsLayout};
+use super::physics::{PhysicsParams, RobotTemplate};
+use super::task::{Env, TaskKind};
+use super::terrain;
+
+/// A robot loaded for simulation: the rapier template, MuJoCo-compiled
+/// morphology and the observation layout built from it.
+pub struct Robot {
+    pub template: RobotTemplate,
+    pub morph: Morphology,
+    pub layout: ObsLayout,
+}
+
+impl Robot {
+    pub fn load(path: &Path) -> Result<Self> {
+        let morph = super::mjcf::load(path)?;
+        let layout = ObsLayout::new(&morph)?;
+        let template = RobotTemplate::load(path)?;
+        let file = path.display();
+        if template.body_names.len() != morph.bodies.len() {
+            bail!(
+                "robot file {file}: rapier built {} bodies, MuJoCo's compile has {}",
+                template.body_names.len(),
+                morph.bodies.len()
+            );
+        }
+        for (a, b) in template.body_names.iter().zip(&morph.bodies) {
+            if a != &b.name {
+                bail!("robot file {file}: body order differs (`{a}` vs `{}`)", b.name);
+            }
+        }
+        if template.actuators.len() != morph.dof {
+            bail!(
+                "robot file {file}: {} motors in rapier, {} in the morphology",
+                template.actuators.len(),
+                morph.dof
+            );
+        }
+        for (i, a) in template.actuators.iter().enumerate() {
+            let (b, j) = morph
+                .joints()
+                .find(|(_, j)| j.actuator == Some(i))
+                .with_context(|| format!("robot file {file}: motor {i} has no joint"))?;
+            if j.name != a.name || b != a.body_index {
+                bail!("robot file {file}: motor {i} drives `{}` in rapier, `{}` in MuJoCo's compile", a.name, j.name);
+            }
+        }
+        Ok(Self {
+            template,
+            morph,
+            layout,
+        })
+    }
+
+    pub fn name(&self) -> &str {
+        &self.template.name
+    }
+}
+
+/// Robot files of a directory (its `xml/` subdirectory if there is one), in
+/// file-name order.
+pub fn list_robot_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let d = if dir.join("xml").is_dir() {
+        dir.join("xml")
+    } else {
+        dir.to_path_buf()
+    };
+    let mut files: Vec<PathBuf> = std::fs::read_dir(&d)
+        .with_context(|| format!("robot directory {}: cannot read", d.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "xml"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        bail!("robot directory {}: no .xml files", d.display());
+    }
+    Ok(files)
+}
+
+/// The batch buffers, borrowed.
+#[derive(Clone, Copy, Debug)]
+pub struct BatchObs<'a> {
+    pub num_envs: usize,
+    pub hfield_dim: usize,
+    /// [N, MAX_LIMBS · LIMB_FEATS]
+    pub obs: &'a [f32],
+    /// [N, MAX_LIMBS], 1.0 = padding token
+    pub obs_padding_mask: &'a [f32],
+    /// [N, ACT_SLOTS], 1.0 = no joint in that slot
+    pub act_padding_mask: &'a [f32],
+    /// [N, hfield_dim]
+    pub hfield: &'a [f32],
+}
+
+/// One finished episode.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EpisodeInfo {
+    pub env: usize,
+    pub robot: usize,
+    pub ret: f64,
+    pub len: u32,
+    pub unstable: bool,
+    pub truncated: bool,
+}
+
+/// What `step` returns (buffers reused between steps).
+#[derive(Clone, Debug, Default)]
+pub struct StepOutput {
+    pub reward: Vec<f32>,
+    pub terminated: Vec<f32>,
+    pub truncated: Vec<f32>,
+    /// Rows valid where terminated or truncated is 1: the observation the
+    /// episode ended in (before the auto-reset), with its robot's masks.
+    pub final_obs: Vec<f32>,
+    pub final_obs_padding_mask: Vec<f32>,
+    pub final_act_padding_mask: Vec<f32>,
+    pub final_hfield: Vec<f32>,
+    /// Episodes finished this step, in env order.
+    pub episodes: Vec<EpisodeInfo>,
+}
+
+struct Slot {
+    env: Env,
+    robot: usize,
+    rng: ChaCha8Rng,
+    actions: Vec<f32>,
+    bodies: Vec<BodyState>,
+    qpos: Vec<f32>,
+    qvel: Vec<f32>,
+}
+
+/// Mutable rows of one env in every batch buffer.
+struct Rows<'a> {
+    obs: &'a mut [f32],
+    obs_mask: &'a mut [f32],
+    act_mask: &'a mut [f32],
+    hfield: &'a mut [f32],
+    final_obs: &'a mut [f32],
+    final_obs_mask: &'a mut [f32],
+    final_act_mask: &'a mut [f32],
+    final_hfield: &'a mut [f32],
+    reward: &'a mut f32,
+    terminated: &'a mut f32,
+    truncated: &'a mut f32,
+}
+
+fn rows(buf: &mut [f32], width: usize, n: usize) -> Vec<&mut [f32]> {
+    if width == 0 {
+        (0..n).map(|_| <&mut [f32]>::default()).collect()
+    } else {
+        buf.chunks_mut(width).collect()
+    }
+}
+
+pub struct VecEnv {
+    robots: Vec<Arc<Robot>>,
+    task: TaskKind,
+    params: PhysicsParams,
+    slots: Vec<Slot>,
+    weights: Vec<f64>,
+    hfield_offsets: Vec<(f32, f32)>,
+    hfield_dim: usize,
+    obs: Vec<f32>,
+    obs_mask: Vec<f32>,
+    act_mask: Vec<f32>,
+    hfield: Vec<f32>,
+    out: StepOutput,
+    unstable_episodes: u64,
+}
+
+impl VecEnv {
+    /// Load `robot_files` and build `num_envs` environments.
+    pub fn new(robot_files: &[PathBuf], task: TaskKind, num_envs: usize, seed: u64) -> Result<Self> {
+        Self::with_params(robot_files, task, num_envs, seed, PhysicsParams::default())
+    }
+
+    pub fn with_params(
+        robot_files: &[PathBuf],
+        task: TaskKind,
+        num_envs: usize,
+        seed: u64,
+        params: PhysicsParams,
+    ) -> Result<Self> {
+        let robots = robot_files
+            .iter()
+            .map(|p| Robot::load(p).map(Arc::new))
+            .collect::<Result<Vec<_>>>()?;
+        Self::from_robots(robots, task, num_envs, seed, params)
+    }
+
+    pub fn from_robots(
+        robots: Vec<Arc<Robot>>,
+        task: TaskKind,
+        num_envs: usize,
+        seed: u64,
+        params: PhysicsParams,
+    ) -> Result<Self> {
+        if robots.is_empty() {
+            bail!("VecEnv: no robots");
+        }
+        if num_envs == 0 {
+            bail!("VecEnv: num_envs must be at least 1");
+        }
+        let hfield_offsets = if task == TaskKind::Flat {
+            Vec::new()
+        } else {
+            terrain::hfield_offsets()
+        };
+        let hfield_dim = hfield_offsets.len();
+        let slots: Vec<Slot> = (0..num_envs)
+            .into_par_iter()
+            .map(|i| {
+                let mut rng = ChaCha8Rng::seed_from_u64(seed);
+                rng.set_stream(i as u64);
+                let robot = i % robots.len();
+                let r = &robots[robot];
+                let env = Env::new(&r.template, task, params, &mut rng);
+                Slot {
+                    env,
+                    robot,
+                    rng,
+                    actions: vec![0.0; r.template.actuators.len()],
+                    bodies: vec![BodyState::default(); r.template.body_handles.len()],
+                    qpos: vec![0.0; r.template.actuators.len()],
+                    qvel: vec![0.0; r.template.actuators.len()],
+                }
+            })
+            .collect();
+        let m = robots.len();
+        let mut v = Self {
+            robots,
+            task,
+            params,
+            slots,
+            weights: vec![1.0; m],
+            hfield_offsets,
+            hfield_dim,
+            obs: vec![0.0; num_envs * OBS_DIM],
+            obs_mask: vec![0.0; num_envs * MAX_LIMBS],
+            act_mask: vec![0.0; num_envs * ACT_SLOTS],
+            hfield: vec![0.0; num_envs * hfield_dim],
+            out: StepOutput {
+                reward: vec![0.0; num_envs],
+                terminated: vec![0.0; num_envs],
+                truncated: vec![0.0; num_envs],
+                final_obs: vec![0.0; num_envs * OBS_DIM],
+                final_obs_padding_mask: vec![0.0; num_envs * MAX_LIMBS],
+                final_act_padding_mask: vec![0.0; num_envs * ACT_SLOTS],
+                final_hfield: vec![0.0; num_envs * hfield_dim],
+                episodes: Vec::new(),
+            },
+            unstable_episodes: 0,
+        };
+        v.write_all_obs();
+        Ok(v)
+    }
+
+    pub fn num_envs(&self) -> usize {
+        self.slots.len()
+    }
+    pub fn num_robots(&self) -> usize {
+        self.robots.len()
+    }
+    pub fn task(&self) -> TaskKind {
+        self.task
+    }
+    pub fn params(&self) -> PhysicsParams {
+        self.params
+    }
+    pub fn hfield_dim(&self) -> usize {
+        self.hfield_dim
+    }
+    pub fn robots(&self) -> &[Arc<Robot>] {
+        &self.robots
+    }
+    pub fn robot_names(&self) -> Vec<String> {
+        self.robots.iter().map(|r| r.name().to_string()).collect()
+    }
+    /// The robot each env is running now.
+    pub fn env_robots(&self) -> Vec<usize> {
+        self.slots.iter().map(|s| s.robot).collect()
+    }
+    pub fn unstable_episodes(&self) -> u64 {
+        self.unstable_episodes
+    }
+
+    /// Resets draw robot r with probability weights[r] / Σ weights.
+    pub fn set_robot_weights(&mut self, weights: &[f64]) -> Result<()> {
+        if weights.len() != self.robots.len() {
+            bail!("set_robot_weights: {} weights for {} robots", weights.len(), self.robots.len());
+        }
+        if weights.iter().any(|w| !w.is_finite() || *w < 0.0) || weights.iter().sum::<f64>() <= 0.0 {
+            bail!("set_robot_weights: weights must be finite, ≥ 0 and not all 0");
+        }
+        self.weights = weights.to_vec();
+        Ok(())
+    }
+
+    /// Put env i on robot i mod M and start new episodes everywhere.
+    pub fn assign_robots_round_robin(&mut self) {
+        let m = self.robots.len();
+        let robots = &self.robots;
+        self.slots.par_iter_mut().enumerate().for_each(|(i, s)| {
+            let r = i % m;
+            let changed = r != s.robot;
+            s.robot = r;
+            Self::reset_slot(s, &robots[r], changed);
+        });
+        self.write_all_obs();
+    }
+
+    pub fn obs(&self) -> BatchObs<'_> {
+        BatchObs {
+            num_envs: self.slots.len(),
+            hfield_dim: self.hfield_dim,
+            obs: &self.obs,
+            obs_padding_mask: &self.obs_mask,
+            act_padding_mask: &self.act_mask,
+            hfield: &self.hfield,
+        }
+    }
+
+    fn reset_slot(s: &mut Slot, robot: &Robot, changed: bool) {
+        s.env.reset(&robot.template, changed, &mut s.rng);
+        if changed {
+            let n = robot.template.actuators.len();
+            s.actions = vec![0.0; n];
+            s.qpos = vec![0.0; n];
+            s.qvel = vec![0.0; n];
+            s.bodies = vec![BodyState::default(); robot.template.body_handles.len()];
+        }
+    }
+
+    fn read_state(s: &mut Slot, robot: &Robot) {
+        let t = &robot.template;
+        for (b, &h) in s.bodies.iter_mut().zip(&t.body_handles) {
+            let rb = &s.env.sim.world.bodies[h];
+            let p = rb.translation();
+            let v = rb.linvel();
+            let w = rb.angvel();
+            let q = *rb.rotation();
+            *b = BodyState {
+                pos: [p.x, p.y, p.z],
+                linvel: [v.x, v.y, v.z],
+                angvel: [w.x, w.y, w.z],
+                quat: [q.w, q.x, q.y, q.z],
+            };
+        }
+        for (i, a) in t.actuators.iter().enumerate() {
+            let (q, v) = s.env.sim.joint_state(a);
+            s.qpos[i] = q;
+            s.qvel[i] = v;
+        }
+    }
+
+    fn write_rows(
+        s: &mut Slot,
+        robot: &Robot,
+        offsets: &[(f32, f32)],
+        obs: &mut [f32],
+        obs_mask: &mut [f32],
+        act_mask: &mut [f32],
+        hfield: &mut [f32],
+    ) {
+        Self::read_state(s, robot);
+        write_obs(&robot.layout, &s.bodies, &s.qpos, &s.qvel, obs);
+        obs_mask.copy_from_slice(&robot.layout.obs_padding_mask);
+        act_mask.copy_from_slice(&robot.layout.act_padding_mask);
+        s.env.write_hfield(&robot.template, offsets, hfield);
+    }
+
+    fn write_all_obs(&mut self) {
+        let n = self.slots.len();
+        let h = self.hfield_dim;
+        let robots = &self.robots;
+        let offsets = &self.hfield_offsets;
+        let obs = self.obs.chunks_mut(OBS_DIM);
+        let om = self.obs_mask.chunks_mut(MAX_LIMBS);
+        let am = self.act_mask.chunks_mut(ACT_SLOTS);
+        let hf = rows(&mut self.hfield, h, n);
+        let mut rows: Vec<_> = obs.zip(om).zip(am).zip(hf).collect();
+        self.slots
+            .par_iter_mut()
+            .zip(rows.par_iter_mut())
+            .for_each(|(s, (((o, om), am), hf))| {
+                let r = &robots[s.robot];
+                Self::write_rows(s, r, offsets, o, om, am, hf);
+            });
+    }
+
+    /// Step every env with `actions` [N, ACT_SLOTS] (padding slots ignored).
+    pub fn step(&mut self, actions: &[f32]) -> &StepOutput {
+        let n = self.slots.len();
+        assert_eq!(actions.len(), n * ACT_SLOTS, "actions must be [num_envs, {ACT_SLOTS}]");
+        let h = self.hfield_dim;
+        let robots = &self.robots;
+        let offsets = &self.hfield_offsets;
+        let weights = &self.weights;
+        let total_w: f64 = weights.iter().sum();
+        let out = &mut self.out;
+        let mut all: Vec<Rows> = self
+            .obs
+            .chunks_mut(OBS_DIM)
+            .zip(self.obs_mask.chunks_mut(MAX_LIMBS))
+            .zip(self.act_mask.chunks_mut(ACT_SLOTS))
+            .zip(rows(&mut self.hfield, h, n))
+            .zip(out.final_obs.chunks_mut(OBS_DIM))
+            .zip(out.final_obs_padding_mask.chunks_mut(MAX_LIMBS))
+            .zip(out.final_act_padding_mask.chunks_mut(ACT_SLOTS))
+            .zip(rows(&mut out.final_hfield, h, n))
+            .zip(out.reward.iter_mut())
+            .zip(out.terminated.iter_mut())
+            .zip(out.truncated.iter_mut())
+            .map(
+                |((((((((((obs, obs_mask), act_mask), hfield), final_obs), final_obs_mask), final_act_mask), final_hfield), reward), terminated), truncated)| Rows {
+                    obs,
+                    obs_mask,
+                    act_mask,
+                    hfield,
+                    final_obs,
+                    final_obs_mask,
+                    final_act_mask,
+                    final_hfield,
+                    reward,
+                    terminated,
+                    truncated,
+                },
+            )
+            .collect();
+        let finished: Vec<Option<EpisodeInfo>> = self
+            .slots
+            .par_iter_mut()
+            .zip(all.par_iter_mut())
+            .zip(actions.par_chunks(ACT_SLOTS))
+            .enumerate()
+            .map(|(i, ((s, rw), act))| {
+                let robot = &robots[s.robot];
+                for (a, &slot) in s.actions.iter_mut().zip(&robot.layout.actuator_slot) {
+                    *a = act[slot];
+                }
+                let r = s.env.step(&robot.template, &s.actions);
+                *rw.reward = if r.unstable { 0.0 } else { r.reward };
+                *rw.terminated = r.terminated as u8 as f32;
+                *rw.truncated = r.truncated as u8 as f32;
+                if r.unstable {
+                    rw.final_obs.fill(0.0);
+                    rw.final_hfield.fill(0.0);
+                    rw.final_obs_mask.copy_from_slice(&robot.layout.obs_padding_mask);
+                    rw.final_act_mask.copy_from_slice(&robot.layout.act_padding_mask);
+                } else {
+                    Self::write_rows(s, robot, offsets, rw.obs, rw.obs_mask, rw.act_mask, rw.hfield);
+                }
+                if !(r.terminated || r.truncated) {
+                    return None;
+                }
+                if !r.unstable {
+                    rw.final_obs.copy_from_slice(rw.obs);
+                    rw.final_obs_mask.copy_from_slice(rw.obs_mask);
+                    rw.final_act_mask.copy_from_slice(rw.act_mask);
+                    rw.final_hfield.copy_from_slice(rw.hfield);
+                }
+                let info = EpisodeInfo {
+                    env: i,
+                    robot: s.robot,
+                    ret: s.env.ret,
+                    len: s.env.steps,
+                    unstable: r.unstable,
+                    truncated: r.truncated,
+                };
+                // Draw the next robot ∝ weight from this env's own stream.
+                let mut u = s.rng.gen::<f64>() * total_w;
+                let mut next = weights.len() - 1;
+                for (k, w) in weights.iter().enumerate() {
+                    if u < *w {
+                        next = k;
+                        break;
+                    }
+                    u -= w;
+                }
+                let changed = next != s.robot || r.unstable;
+                s.robot = next;
+                let robot = &robots[next];
+                Self::reset_slot(s, robot, changed);
+                Self::write_rows(s, robot, offsets, rw.obs, rw.obs_mask, rw.act_mask, rw.hfield);
+                Some(info)
+            })
+            .collect();
+        drop(all);
+        self.out.episodes.clear();
+        for e in finished.into_iter().flatten() {
+            if e.unstable {
+                self.unstable_episodes += 1;
+            }
+            self.out.episodes.push(e);
+        }
+        &self.out
+    }
+}
