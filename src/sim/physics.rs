@@ -211,11 +211,15 @@ impl RobotTemplate {
 
         let mut actuators = Vec::new();
         for (name, joint_index, gear) in actuator_meta {
-            let ji = joint_index
-                .with_context(|| format!("{}: actuator `{name}` drives no joint", path.display()))?;
+            let ji = joint_index.with_context(|| {
+                format!("{}: actuator `{name}` drives no joint", path.display())
+            })?;
             let (jname, l1, l2, axis) = joint_meta[ji].clone();
             let jh = handles.joints[ji].joint.with_context(|| {
-                format!("{}: joint of actuator `{name}` not in the multibody", path.display())
+                format!(
+                    "{}: joint of actuator `{name}` not in the multibody",
+                    path.display()
+                )
             })?;
             let (mb, link_id) = world
                 .multibody_joints
@@ -277,7 +281,8 @@ impl PhysicsHooks for RobotHooks<'_> {
         self.mjcf.modify_solver_contacts(ctx);
         if let Some(f) = self.self_friction {
             let dynamic = |h: Option<RigidBodyHandle>| {
-                h.and_then(|h| ctx.bodies.get(h)).is_some_and(|b| b.is_dynamic())
+                h.and_then(|h| ctx.bodies.get(h))
+                    .is_some_and(|b| b.is_dynamic())
             };
             if dynamic(ctx.rigid_body1) && dynamic(ctx.rigid_body2) {
                 if let Some(m) = ctx.rigid_mut() {
@@ -325,10 +330,10 @@ impl Sim {
 
     /// Add a static collider (attached to the world's fixed body).
     pub fn add_static(&mut self, c: Collider) -> ColliderHandle {
-        let h = self
-            .world
-            .colliders
-            .insert_with_parent(c, self.static_body, &mut self.world.bodies);
+        let h =
+            self.world
+                .colliders
+                .insert_with_parent(c, self.static_body, &mut self.world.bodies);
         self.statics.push(h);
         h
     }
@@ -388,7 +393,10 @@ impl Sim {
     pub fn joint_state(&self, a: &ActuatedJoint) -> (f32, f32) {
         match self.world.multibody_joints.get(a.joint) {
             Some((mb, link_id)) => {
-                let q = mb.link(link_id).map(|l| l.joint().coords()[3]).unwrap_or(0.0);
+                let q = mb
+                    .link(link_id)
+                    .map(|l| l.joint().coords()[3])
+                    .unwrap_or(0.0);
                 let v = mb.generalized_velocity()[a.dof];
                 (q, v)
             }
@@ -419,7 +427,10 @@ impl Sim {
         }
         for (i, a) in template.actuators.iter().enumerate() {
             if let Some((mb, link_id)) = w.multibody_joints.get_mut(a.joint) {
-                let cur = mb.link(link_id).map(|l| l.joint().coords()[3]).unwrap_or(0.0);
+                let cur = mb
+                    .link(link_id)
+                    .map(|l| l.joint().coords()[3])
+                    .unwrap_or(0.0);
                 let target = qpos.get(i).copied().unwrap_or(0.0);
                 if let Some(l) = mb.link_mut(link_id) {
                     l.joint.apply_displacement(&[target - cur]);
@@ -437,6 +448,38 @@ impl Sim {
         for (_, rb) in w.bodies.iter_mut() {
             rb.reset_forces(false);
             rb.reset_torques(false);
+        }
+    }
+
+    /// Move the torso to `pose` keeping the joint angles and velocities
+    /// (a teleport: body velocities are zeroed, joint velocities kept).
+    pub fn set_torso_pose(&mut self, template: &RobotTemplate, pose: Pose) {
+        let (q, v): (Vec<f32>, Vec<f32>) = template
+            .actuators
+            .iter()
+            .map(|a| self.joint_state(a))
+            .unzip();
+        self.set_state(template, pose, &q, &v);
+    }
+
+    /// Set the torso's world linear and angular velocity (the multibody's
+    /// root DoFs, which rapier integrates; the rigid body mirrors them).
+    pub fn set_torso_velocity(&mut self, template: &RobotTemplate, lin: Vector, ang: Vector) {
+        let w = &mut self.world;
+        let torso = template.torso();
+        w.bodies[torso].set_linvel(lin, true);
+        w.bodies[torso].set_angvel(ang, true);
+        if let Some(link) = w.multibody_joints.rigid_body_link(torso) {
+            let mbi = link.multibody;
+            if let Some(mb) = w.multibody_joints.get_multibody_mut(mbi) {
+                let mut v = mb.generalized_velocity_mut();
+                if v.len() >= 6 {
+                    for k in 0..3 {
+                        v[k] = lin[k];
+                        v[3 + k] = ang[k];
+                    }
+                }
+            }
         }
     }
 

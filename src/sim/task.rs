@@ -98,7 +98,12 @@ pub struct Env {
 
 impl Env {
     /// A new environment, already reset with `rng`.
-    pub fn new(t: &RobotTemplate, task: TaskKind, params: PhysicsParams, rng: &mut ChaCha8Rng) -> Self {
+    pub fn new(
+        t: &RobotTemplate,
+        task: TaskKind,
+        params: PhysicsParams,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
         let sim = Sim::new(t, params);
         let init_height = t.world.bodies[t.torso()].translation().z;
         let mut env = Self {
@@ -159,34 +164,14 @@ impl Env {
         let root_vel = noise(6);
         let rest = *t.world.bodies[t.torso()].position();
         self.sim.set_state(t, rest, &qpos, &qvel);
-        let torso = &mut self.sim.world.bodies[t.torso()];
-        torso.set_linvel(Vector::new(root_vel[0], root_vel[1], root_vel[2]), true);
-        torso.set_angvel(Vector::new(root_vel[3], root_vel[4], root_vel[5]), true);
-        self.sync_root_velocity(t);
+        self.sim.set_torso_velocity(
+            t,
+            Vector::new(root_vel[0], root_vel[1], root_vel[2]),
+            Vector::new(root_vel[3], root_vel[4], root_vel[5]),
+        );
         self.steps = 0;
         self.ret = 0.0;
         self.prev_x = self.torso_pos(t).x;
-    }
-
-    /// The multibody stores the root velocity in its generalized velocity;
-    /// copy the torso rigid body's velocity there.
-    fn sync_root_velocity(&mut self, t: &RobotTemplate) {
-        let w = &mut self.sim.world;
-        let rb = &w.bodies[t.torso()];
-        let (lin, ang) = (rb.linvel(), rb.angvel());
-        if let Some(link) = w.multibody_joints.rigid_body_link(t.torso()) {
-            let mbi = link.multibody;
-            if let Some(mb) = w.multibody_joints.get_multibody_mut(mbi) {
-                let mut v = mb.generalized_velocity_mut();
-                if v.len() >= 6 {
-                    for k in 0..3 {
-                        v[k] = lin[k];
-                        v[3 + k] = ang[k];
-                    }
-                }
-                mb.update_rigid_bodies(&mut w.bodies, false);
-            }
-        }
     }
 
     pub fn torso_pos(&self, t: &RobotTemplate) -> Vector {
@@ -205,13 +190,24 @@ impl Env {
     /// and scaled by the gears here).
     pub fn step(&mut self, t: &RobotTemplate, action: &[f32]) -> StepResult {
         for ((tq, a), act) in self.torques.iter_mut().zip(&t.actuators).zip(action) {
-            let u = if act.is_finite() { act.clamp(-1.0, 1.0) } else { 0.0 };
+            let u = if act.is_finite() {
+                act.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            };
             *tq = a.gear * u;
         }
-        self.sim.step(t, &self.torques);
-        self.steps += 1;
         let mut r = StepResult::default();
-        if self.sim.is_unstable(t) {
+        // A broken state must end the episode, never the run: check before
+        // stepping, and catch a panic from inside rapier (the world is
+        // rebuilt at the next reset).
+        let stepped = !self.sim.is_unstable(t)
+            && std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                self.sim.step(t, &self.torques)
+            }))
+            .is_ok();
+        self.steps += 1;
+        if !stepped || self.sim.is_unstable(t) {
             r.unstable = true;
             r.terminated = true;
             return r;

@@ -60,7 +60,10 @@ impl Robot {
         }
         for (a, b) in template.body_names.iter().zip(&morph.bodies) {
             if a != &b.name {
-                bail!("robot file {file}: body order differs (`{a}` vs `{}`)", b.name);
+                bail!(
+                    "robot file {file}: body order differs (`{a}` vs `{}`)",
+                    b.name
+                );
             }
         }
         if template.actuators.len() != morph.dof {
@@ -76,7 +79,11 @@ impl Robot {
                 .find(|(_, j)| j.actuator == Some(i))
                 .with_context(|| format!("robot file {file}: motor {i} has no joint"))?;
             if j.name != a.name || b != a.body_index {
-                bail!("robot file {file}: motor {i} drives `{}` in rapier, `{}` in MuJoCo's compile", a.name, j.name);
+                bail!(
+                    "robot file {file}: motor {i} drives `{}` in rapier, `{}` in MuJoCo's compile",
+                    a.name,
+                    j.name
+                );
             }
         }
         Ok(Self {
@@ -186,6 +193,19 @@ fn rows(buf: &mut [f32], width: usize, n: usize) -> Vec<&mut [f32]> {
     }
 }
 
+/// Index k with probability weights[k] / total.
+fn draw_robot(rng: &mut ChaCha8Rng, weights: &[f64], total: f64) -> usize {
+    let mut u = rng.gen::<f64>() * total;
+    for (k, w) in weights.iter().enumerate() {
+        if u < *w {
+            return k;
+        }
+        u -= w;
+    }
+    // Rounding at the top end: the last robot with a non-zero weight.
+    weights.iter().rposition(|w| *w > 0.0).unwrap_or(0)
+}
+
 pub struct VecEnv {
     robots: Vec<Arc<Robot>>,
     task: TaskKind,
@@ -204,7 +224,12 @@ pub struct VecEnv {
 
 impl VecEnv {
     /// Load `robot_files` and build `num_envs` environments.
-    pub fn new(robot_files: &[PathBuf], task: TaskKind, num_envs: usize, seed: u64) -> Result<Self> {
+    pub fn new(
+        robot_files: &[PathBuf],
+        task: TaskKind,
+        num_envs: usize,
+        seed: u64,
+    ) -> Result<Self> {
         Self::with_params(robot_files, task, num_envs, seed, PhysicsParams::default())
     }
 
@@ -321,9 +346,14 @@ impl VecEnv {
     /// Resets draw robot r with probability weights[r] / Σ weights.
     pub fn set_robot_weights(&mut self, weights: &[f64]) -> Result<()> {
         if weights.len() != self.robots.len() {
-            bail!("set_robot_weights: {} weights for {} robots", weights.len(), self.robots.len());
+            bail!(
+                "set_robot_weights: {} weights for {} robots",
+                weights.len(),
+                self.robots.len()
+            );
         }
-        if weights.iter().any(|w| !w.is_finite() || *w < 0.0) || weights.iter().sum::<f64>() <= 0.0 {
+        if weights.iter().any(|w| !w.is_finite() || *w < 0.0) || weights.iter().sum::<f64>() <= 0.0
+        {
             bail!("set_robot_weights: weights must be finite, ≥ 0 and not all 0");
         }
         self.weights = weights.to_vec();
@@ -341,6 +371,17 @@ impl VecEnv {
             Self::reset_slot(s, &robots[r], changed);
         });
         self.write_all_obs();
+    }
+
+    /// Set env `env`'s torso velocity (world frame), e.g. to NaN to check the
+    /// instability handling. For tests and diagnostics.
+    pub fn set_torso_velocity(&mut self, env: usize, v: [f32; 3]) {
+        let s = &mut self.slots[env];
+        let t = &self.robots[s.robot].template;
+        let ang = s.env.sim.world.bodies[t.torso()].angvel();
+        s.env
+            .sim
+            .set_torso_velocity(t, rapier3d::prelude::Vector::new(v[0], v[1], v[2]), ang);
     }
 
     pub fn obs(&self) -> BatchObs<'_> {
@@ -425,7 +466,11 @@ impl VecEnv {
     /// Step every env with `actions` [N, ACT_SLOTS] (padding slots ignored).
     pub fn step(&mut self, actions: &[f32]) -> &StepOutput {
         let n = self.slots.len();
-        assert_eq!(actions.len(), n * ACT_SLOTS, "actions must be [num_envs, {ACT_SLOTS}]");
+        assert_eq!(
+            actions.len(),
+            n * ACT_SLOTS,
+            "actions must be [num_envs, {ACT_SLOTS}]"
+        );
         let h = self.hfield_dim;
         let robots = &self.robots;
         let offsets = &self.hfield_offsets;
@@ -446,7 +491,25 @@ impl VecEnv {
             .zip(out.terminated.iter_mut())
             .zip(out.truncated.iter_mut())
             .map(
-                |((((((((((obs, obs_mask), act_mask), hfield), final_obs), final_obs_mask), final_act_mask), final_hfield), reward), terminated), truncated)| Rows {
+                |(
+                    (
+                        (
+                            (
+                                (
+                                    (
+                                        ((((obs, obs_mask), act_mask), hfield), final_obs),
+                                        final_obs_mask,
+                                    ),
+                                    final_act_mask,
+                                ),
+                                final_hfield,
+                            ),
+                            reward,
+                        ),
+                        terminated,
+                    ),
+                    truncated,
+                )| Rows {
                     obs,
                     obs_mask,
                     act_mask,
@@ -479,10 +542,20 @@ impl VecEnv {
                 if r.unstable {
                     rw.final_obs.fill(0.0);
                     rw.final_hfield.fill(0.0);
-                    rw.final_obs_mask.copy_from_slice(&robot.layout.obs_padding_mask);
-                    rw.final_act_mask.copy_from_slice(&robot.layout.act_padding_mask);
+                    rw.final_obs_mask
+                        .copy_from_slice(&robot.layout.obs_padding_mask);
+                    rw.final_act_mask
+                        .copy_from_slice(&robot.layout.act_padding_mask);
                 } else {
-                    Self::write_rows(s, robot, offsets, rw.obs, rw.obs_mask, rw.act_mask, rw.hfield);
+                    Self::write_rows(
+                        s,
+                        robot,
+                        offsets,
+                        rw.obs,
+                        rw.obs_mask,
+                        rw.act_mask,
+                        rw.hfield,
+                    );
                 }
                 if !(r.terminated || r.truncated) {
                     return None;
@@ -502,20 +575,20 @@ impl VecEnv {
                     truncated: r.truncated,
                 };
                 // Draw the next robot ∝ weight from this env's own stream.
-                let mut u = s.rng.gen::<f64>() * total_w;
-                let mut next = weights.len() - 1;
-                for (k, w) in weights.iter().enumerate() {
-                    if u < *w {
-                        next = k;
-                        break;
-                    }
-                    u -= w;
-                }
+                let next = draw_robot(&mut s.rng, weights, total_w);
                 let changed = next != s.robot || r.unstable;
                 s.robot = next;
                 let robot = &robots[next];
                 Self::reset_slot(s, robot, changed);
-                Self::write_rows(s, robot, offsets, rw.obs, rw.obs_mask, rw.act_mask, rw.hfield);
+                Self::write_rows(
+                    s,
+                    robot,
+                    offsets,
+                    rw.obs,
+                    rw.obs_mask,
+                    rw.act_mask,
+                    rw.hfield,
+                );
                 Some(info)
             })
             .collect();
@@ -528,5 +601,23 @@ impl VecEnv {
             self.out.episodes.push(e);
         }
         &self.out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn robots_are_drawn_in_proportion_to_their_weights() {
+        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let w = [1.0, 0.0, 3.0];
+        let mut counts = [0usize; 3];
+        for _ in 0..40_000 {
+            counts[draw_robot(&mut rng, &w, 4.0)] += 1;
+        }
+        assert_eq!(counts[1], 0);
+        let frac = counts[2] as f64 / 40_000.0;
+        assert!((frac - 0.75).abs() < 0.01, "robot 2 drawn {frac}");
     }
 }
