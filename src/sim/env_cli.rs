@@ -39,6 +39,9 @@ pub enum EnvCmd {
         /// rapier solver iterations per step (solver study).
         #[arg(long)]
         iters: Option<usize>,
+        /// No robot–robot contacts (solver study).
+        #[arg(long)]
+        no_self_contacts: bool,
         #[arg(long)]
         json: bool,
     },
@@ -66,15 +69,19 @@ pub struct BenchEnvArgs {
     pub substeps: Option<usize>,
     #[arg(long)]
     pub iters: Option<usize>,
+    /// No robot–robot contacts (solver study).
+    #[arg(long)]
+    pub no_self_contacts: bool,
     #[arg(long)]
     pub json: bool,
 }
 
-fn params(substeps: Option<usize>, iters: Option<usize>) -> PhysicsParams {
+fn params(substeps: Option<usize>, iters: Option<usize>, no_self: bool) -> PhysicsParams {
     let d = PhysicsParams::default();
     PhysicsParams {
         substeps: substeps.unwrap_or(d.substeps).max(1),
         solver_iterations: iters.unwrap_or(d.solver_iterations).max(1),
+        self_contacts: !no_self,
     }
 }
 
@@ -89,6 +96,7 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
             no_terminate,
             substeps,
             iters,
+            no_self_contacts,
             json,
         } => {
             // The full load (MuJoCo-style compile + rapier) so a non-UNIMAL
@@ -96,7 +104,7 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
             let loaded = Robot::load(&robot)?;
             let t = &loaded.template;
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let mut env = Env::new(t, task, params(substeps, iters), &mut rng);
+            let mut env = Env::new(t, task, params(substeps, iters, no_self_contacts), &mut rng);
             let mut act_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
             let mut action = vec![0.0f32; t.actuators.len()];
             let mut ret = 0.0f64;
@@ -160,7 +168,7 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
         .build()
         .context("building the rayon pool")?;
     let num_envs = (files.len() * a.envs_per_robot).max(a.threads);
-    let p = params(a.substeps, a.iters);
+    let p = params(a.substeps, a.iters, a.no_self_contacts);
     let (steps_per_s, total, cpu_s, unstable) =
         pool.install(|| -> Result<(f64, usize, Option<f64>, u64)> {
             let mut venv = VecEnv::with_params(&files, a.task, num_envs, 0, p)?;
@@ -205,7 +213,7 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
                 // env steps per CPU-second: robust to other load on the machine
                 "per_cpu_s": cpu_s.map(|c| total as f64 / c),
                 "unstable_episodes": unstable,
-                "params": {"substeps": p.substeps, "solver_iterations": p.solver_iterations},
+                "params": {"substeps": p.substeps, "solver_iterations": p.solver_iterations, "self_contacts": p.self_contacts},
             })
         );
     } else {

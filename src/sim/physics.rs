@@ -33,6 +33,10 @@ pub struct PhysicsParams {
     pub substeps: usize,
     /// rapier's `num_solver_iterations` (its internal substeps) per step.
     pub solver_iterations: usize,
+    /// Collide robot bodies with each other (MuJoCo does, parent–child
+    /// included: the UNIMAL files disable filterparent). Off is ~1.4×
+    /// faster but the drops match MuJoCo less often (14/20 vs 17/20).
+    pub self_contacts: bool,
 }
 
 impl Default for PhysicsParams {
@@ -47,6 +51,7 @@ impl Default for PhysicsParams {
         Self {
             substeps: 1,
             solver_iterations: 1,
+            self_contacts: true,
         }
     }
 }
@@ -270,10 +275,20 @@ impl RobotTemplate {
 pub struct RobotHooks<'a> {
     pub mjcf: &'a MjcfContactHooks,
     pub self_friction: Option<f32>,
+    pub self_contacts: bool,
 }
 
 impl PhysicsHooks for RobotHooks<'_> {
     fn filter_contact_pair(&self, ctx: &PairFilterContext) -> Option<SolverFlags> {
+        if !self.self_contacts {
+            let dynamic = |h: Option<RigidBodyHandle>| {
+                h.and_then(|h| ctx.bodies.get(h))
+                    .is_some_and(|b| b.is_dynamic())
+            };
+            if dynamic(ctx.rigid_body1) && dynamic(ctx.rigid_body2) {
+                return None;
+            }
+        }
         self.mjcf.filter_contact_pair(ctx)
     }
 
@@ -301,6 +316,7 @@ pub struct Sim {
     soft: SoftBodySet,
     params: IntegrationParameters,
     substeps: usize,
+    self_contacts: bool,
     gravity: Vector,
     /// Static colliders the task added (ground, terrain, walls, boxes).
     pub statics: Vec<ColliderHandle>,
@@ -322,6 +338,7 @@ impl Sim {
             soft: SoftBodySet::new(),
             params,
             substeps: p.substeps,
+            self_contacts: p.self_contacts,
             gravity: template.gravity,
             statics: Vec::new(),
             static_body,
@@ -383,6 +400,7 @@ impl Sim {
                 &RobotHooks {
                     mjcf: &template.hooks,
                     self_friction: Some(SELF_CONTACT_FRICTION),
+                    self_contacts: self.self_contacts,
                 },
                 &(),
             );
