@@ -1,7 +1,8 @@
 #!/usr/bin/env python3
 """Zero-action drop: torso height after N control steps (0.02 s each) in
 MuJoCo (timestep 0.005, frame_skip 4) and in morphadapt (`env rollout
---actions zero`). Prints per-robot heights and how many are within --tol m.
+--actions zero --reset-noise 0`), both from the exact rest pose (noise
+would tip robots balanced on a knife edge one way or the other). Prints per-robot heights and how many are within --tol m.
 
 usage: compare_drop_mujoco.py --robots DIR [--limit 20] [--steps 200]
        [--bin target/release/morphadapt] [--json]
@@ -27,7 +28,7 @@ def mujoco_drop(path, steps):
 
 def ours_drop(binary, path, steps, extra):
     cmd = [binary, "env", "rollout", "--robot", path, "--task", "flat", "--steps", str(steps),
-           "--actions", "zero", "--no-terminate", "--json"] + extra
+           "--actions", "zero", "--no-terminate", "--reset-noise", "0", "--json"] + extra
     out = subprocess.run(cmd, capture_output=True, text=True)
     if out.returncode != 0:
         raise RuntimeError(f"{path}: {out.stderr.strip()}")

@@ -42,6 +42,9 @@ pub enum EnvCmd {
         /// No robot–robot contacts (solver study).
         #[arg(long)]
         no_self_contacts: bool,
+        /// Half-width of the uniform reset noise (default: the task's 5e-3).
+        #[arg(long)]
+        reset_noise: Option<f32>,
         #[arg(long)]
         json: bool,
     },
@@ -97,6 +100,7 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
             substeps,
             iters,
             no_self_contacts,
+            reset_noise,
             json,
         } => {
             // The full load (MuJoCo-style compile + rapier) so a non-UNIMAL
@@ -105,6 +109,13 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
             let t = &loaded.template;
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
             let mut env = Env::new(t, task, params(substeps, iters, no_self_contacts), &mut rng);
+            if let Some(c) = reset_noise {
+                if !(c >= 0.0 && c.is_finite()) {
+                    bail!("--reset-noise must be finite and ≥ 0");
+                }
+                env.reset_noise = c;
+                env.reset(t, false, &mut rng);
+            }
             let mut act_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
             let mut action = vec![0.0f32; t.actuators.len()];
             let mut ret = 0.0f64;

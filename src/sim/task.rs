@@ -92,6 +92,8 @@ pub struct Env {
     /// Torso height above the ground at the rest pose.
     pub init_height: f32,
     prev_x: f32,
+    /// Half-width of the uniform reset noise (RESET_NOISE unless changed).
+    pub reset_noise: f32,
     torques: Vec<f32>,
     params: PhysicsParams,
 }
@@ -114,6 +116,7 @@ impl Env {
             ret: 0.0,
             init_height,
             prev_x: 0.0,
+            reset_noise: RESET_NOISE,
             torques: vec![0.0; t.actuators.len()],
             params,
         };
@@ -154,9 +157,10 @@ impl Env {
             }
         }
         let n = t.actuators.len();
+        let c = self.reset_noise;
         let mut noise = |k: usize| -> Vec<f32> {
             (0..k)
-                .map(|_| rng.gen_range(-RESET_NOISE..=RESET_NOISE))
+                .map(|_| if c > 0.0 { rng.gen_range(-c..=c) } else { 0.0 })
                 .collect()
         };
         let qpos = noise(n);
