@@ -150,3 +150,47 @@ fn too_many_joints_on_a_limb_is_an_error_naming_the_file() {
     let msg = format!("{e:#}");
     assert!(msg.contains("three_joints.xml"), "{msg}");
 }
+
+#[test]
+fn joint_limits_hold_under_full_torque() {
+    // MJCF ranges are in degrees (compiler angle="degree"); the multibody
+    // limits must be the same angles: the rescaled qpos stays in [0, 1] up
+    // to the overshoot of a limit hit under full gear (MuJoCo's soft limits
+    // on this robot reach −0.062 … 1.066; ours, 2 solver iterations, up to
+    // 0.17 on one joint). A degree/radian mix-up would be off by 57×.
+    let dir = scratch("obs-limits");
+    let f = write_quad(&dir);
+    for sign in [1.0f32, -1.0] {
+        let mut v = VecEnv::new(&[f.clone()], TaskKind::Flat, 1, 3).unwrap();
+        let a = vec![sign; ACT_SLOTS];
+        let mut extreme = 0.5f32;
+        for _ in 0..50 {
+            v.step(&a);
+            let o = v.obs();
+            for b in 1..5 {
+                for s in 0..2 {
+                    let at = b * LIMB_FEATS + F_JOINT + s * 11;
+                    if o.obs[at + J_GEAR] > 0.0 {
+                        let q = o.obs[at + J_QPOS];
+                        assert!(
+                            (-0.2..=1.2).contains(&q),
+                            "body {b} slot {s}: rescaled qpos {q}"
+                        );
+                        extreme = if sign > 0.0 {
+                            extreme.max(q)
+                        } else {
+                            extreme.min(q)
+                        };
+                    }
+                }
+            }
+        }
+        // Full torque drives the joints to their limits.
+        let reached = if sign > 0.0 {
+            extreme >= 0.95
+        } else {
+            extreme <= 0.05
+        };
+        assert!(reached, "sign {sign}: extreme {extreme}");
+    }
+}

@@ -40,17 +40,20 @@ pub struct PhysicsParams {
 }
 
 impl Default for PhysicsParams {
-    /// Measured on the first 20 training robots (zero-action drop after 200
-    /// control steps vs MuJoCo; random-action stability on all 100): one
-    /// rapier step of 0.02 s with 1 solver iteration is stable (0 unstable
-    /// episodes in 100 robots × 1000 random steps) and puts 17/20 drops
-    /// within 0.1 m of MuJoCo; 2 iterations or 2 substeps give 19/20 at
-    /// ~1.5–2× the cost (the multibody mass matrix is rebuilt every
-    /// iteration), 4 iterations no better than 2.
+    /// Measured (zero-action drop after 200 control steps vs MuJoCo from the
+    /// rest pose; random-action stability; joint limits under full torque):
+    /// one rapier step of 0.02 s is stable (0 unstable episodes over the 100
+    /// training robots × 1000 random steps). 1 solver iteration: drops
+    /// within 0.1 m of MuJoCo for 17/20 (89/100) robots, but a limit hit at
+    /// full gear overshoots by up to 37 % of the range before settling
+    /// (MuJoCo's soft limits: ≤ 7 %). 2 iterations: 20/20 drops, overshoot
+    /// ≤ 2 % (17 % in one case), at ~1.5× the cost (the multibody mass
+    /// matrix is rebuilt every iteration). 4 iterations or 4 substeps: limits
+    /// within 0.6 %, drops no better, 2–4× the cost. Default: 2.
     fn default() -> Self {
         Self {
             substeps: 1,
-            solver_iterations: 1,
+            solver_iterations: 2,
             self_contacts: true,
         }
     }
