@@ -101,8 +101,8 @@ fn finished_episodes_auto_reset_with_the_final_observation() {
     for _ in 0..5 {
         v.step(&zero);
     }
-    // Knock env 1 over by flinging its torso down into the floor: it ends low.
-    v.set_torso_velocity(1, [0.0, 0.0, -30.0]);
+    // Drop env 1's torso to 0.1 m, below the fall threshold (0.15 m).
+    v.set_torso_position(1, [0.0, 0.0, 0.1]);
     let mut done_step = None;
     for s in 0..50 {
         let out = v.step(&zero);
@@ -152,7 +152,7 @@ fn robot_weights_steer_resets() {
     assert!(v.set_robot_weights(&[0.0, 0.0]).is_err());
     assert!(v.set_robot_weights(&[1.0, f64::NAN]).is_err());
     v.set_robot_weights(&[0.0, 1.0]).unwrap();
-    v.set_torso_velocity(0, [0.0, 0.0, -30.0]);
+    v.set_torso_position(0, [0.0, 0.0, 0.1]);
     let zero = vec![0.0f32; 2 * ACT_SLOTS];
     let mut reset = false;
     for _ in 0..50 {

@@ -384,6 +384,16 @@ impl VecEnv {
             .set_torso_velocity(t, rapier3d::prelude::Vector::new(v[0], v[1], v[2]), ang);
     }
 
+    /// Teleport env `env`'s torso to `p` (world frame), joints unchanged.
+    /// For tests and diagnostics.
+    pub fn set_torso_position(&mut self, env: usize, p: [f32; 3]) {
+        let s = &mut self.slots[env];
+        let t = &self.robots[s.robot].template;
+        let mut pose = *s.env.sim.world.bodies[t.torso()].position();
+        pose.translation = rapier3d::prelude::Vector::new(p[0], p[1], p[2]);
+        s.env.sim.set_torso_pose(t, pose);
+    }
+
     pub fn obs(&self) -> BatchObs<'_> {
         BatchObs {
             num_envs: self.slots.len(),
