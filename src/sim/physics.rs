@@ -2,15 +2,21 @@
 //! ground / terrain colliders, torque actuation and stepping at the control
 //! rate (0.02 s, as Metamorph's MuJoCo 0.005 s × frame_skip 4).
 //!
-//! Joint model (chosen by measurement, see `PhysicsParams::default`): rapier
-//! multibodies (reduced coordinates), so hinge angles never drift apart and
-//! MuJoCo's per-DoF damping, armature and implicit stiffness spring (to 0)
-//! map onto the multibody's own damping / armature / spring vectors (the
-//! rapier3d-mjcf loader routes them there). Joint limits are rapier's hard
-//! multibody limits (MuJoCo's are soft, solimplimit "0 0.99 0.01": close to
-//! hard). Actuators apply `gear × clip(a, −1, 1)` as an explicit generalized
-//! force: the torque about the hinge axis on the child and its opposite on
-//! the parent, which the multibody maps through Jᵀ onto exactly that DoF.
+//! Joint model: rapier multibodies (reduced coordinates), so hinges cannot
+//! drift apart, and MuJoCo's per-DoF damping, armature and implicit
+//! stiffness spring (to 0) map onto the multibody's own damping / armature /
+//! spring vectors (the rapier3d-mjcf loader routes them there). The
+//! impulse-joint path was not used: the loader drops armature and per-DoF
+//! damping there, and two-hinge limbs chain through massless intermediate
+//! bodies, which an impulse solver cannot carry (not measured).
+//! Solver iterations / substeps were measured (`PhysicsParams::default`).
+//! Joint limits are rapier's multibody limits (MuJoCo's are soft,
+//! solimplimit "0 0.99 0.01"; both overshoot briefly under full gear).
+//! Self contacts as in MuJoCo (the files disable filterparent, so parent and
+//! child collide), but frictionless (`SELF_CONTACT_FRICTION`).
+//! Actuators apply `gear × clip(a, −1, 1)` as an explicit generalized force:
+//! the torque about the hinge axis on the child and its opposite on the
+//! parent, which the multibody maps through Jᵀ onto exactly that DoF.
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
@@ -23,7 +29,8 @@ pub const CONTROL_DT: f32 = 0.02;
 /// Friction on robot–robot contacts. MuJoCo's parent–child contacts sit
 /// 5 cm deep in soft penetration at every joint; rapier's rigid contacts
 /// there with the geoms' 0.7 turned into joint brakes (limbs stopped
-/// sagging: 15/20 drops within 0.1 m of MuJoCo; frictionless 17/20).
+/// sagging: 15/20 drops within 0.1 m of MuJoCo; frictionless 17/20, at one
+/// solver iteration).
 pub const SELF_CONTACT_FRICTION: f32 = 0.0;
 
 /// Solver settings per control step.
