@@ -115,3 +115,61 @@ fn a_non_finite_state_ends_the_episode_as_unstable() {
     let r = e.step(&t, &vec![f32::NAN; t.actuators.len()]);
     assert!(!r.unstable && r.reward.is_finite());
 }
+
+#[test]
+fn robots_stand_on_the_heightfield_not_through_it() {
+    let (t, mut e) = env(TaskKind::Variable);
+    let g = e.grid.clone().unwrap();
+    // The first raised cell along the centre line, then somewhere 0.4 m+ high.
+    let (x, h) = (0..g.nx)
+        .map(|ix| g.x0 + ix as f32 * morphadapt::sim::terrain::CELL)
+        .map(|x| (x, g.height_at(x, 0.0)))
+        .find(|&(_, h)| h > 0.4)
+        .expect("some terrain above 0.4 m");
+    teleport(&t, &mut e, x, 0.0, Some(h + 0.35));
+    let zero = vec![0.0; t.actuators.len()];
+    for _ in 0..50 {
+        e.step(&t, &zero);
+    }
+    let p = e.torso_pos(&t);
+    let ground = g.height_at(p.x, p.y);
+    assert!(
+        p.z - ground > 0.1,
+        "torso {} m above the terrain ({ground} m at x {})",
+        p.z - ground,
+        p.x
+    );
+    assert!(p.z > 0.4, "fell through the heightfield to z {}", p.z);
+}
+
+#[test]
+fn obstacle_boxes_block_the_robot() {
+    let (t, mut e) = env(TaskKind::Obstacle);
+    // Drop the robot onto the middle of a box: it must rest on its 4 m top.
+    let g = e.grid.clone().unwrap();
+    let ny = g.ny;
+    let (ix, iy) = (0..g.nx)
+        .flat_map(|ix| (0..ny).map(move |iy| (ix, iy)))
+        .find(|&(ix, iy)| {
+            ix > 10
+                && iy > 10
+                && iy < ny - 10
+                && (0..5).all(|d| {
+                    g.heights[(ix + d) * ny + iy + d] > 3.9
+                        && g.heights[(ix - d) * ny + iy - d] > 3.9
+                })
+        })
+        .expect("a box");
+    let cell = morphadapt::sim::terrain::CELL;
+    let (bx, by) = (g.x0 + ix as f32 * cell, g.y0 + iy as f32 * cell);
+    teleport(&t, &mut e, bx, by, Some(4.4));
+    let zero = vec![0.0; t.actuators.len()];
+    for _ in 0..30 {
+        e.step(&t, &zero);
+    }
+    assert!(
+        e.torso_pos(&t).z > 4.1,
+        "torso z {} (box top at 4 m)",
+        e.torso_pos(&t).z
+    );
+}
