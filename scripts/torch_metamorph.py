@@ -13,6 +13,7 @@ binary, and compares in float64 on the PyTorch side:
            (max |diff| / max |torch grad| <= 1e-3 per tensor)
 Usage: scripts/torch_metamorph.py [--bin target/debug/morphadapt]
        [--devices cpu,software] [--tasks flat,variable,obstacle] [--paper]
+       [--checkpoint EXPORTED.safetensors --tasks NAME]
 """
 import argparse
 import math
@@ -168,7 +169,8 @@ def load_torch_model(path):
     from safetensors import safe_open
     with safe_open(path, "pt") as f:
         meta = f.metadata() or {}
-    sd = load_file(path)
+    sd = {k: v for k, v in load_file(path).items()
+          if k.startswith(("mu_net.", "v_net.")) or k == "log_std"}
     c = config_from_state(sd, int(meta.get("nhead", "2")))
     m = ActorCritic(c).double()
     m.load_state_dict({k: v.double() for k, v in sd.items()}, strict=True)
@@ -220,7 +222,7 @@ def run(cmd):
 
 def check_case(args, task, device, tmp, results):
     name = f"{task}/{device}"
-    ck = os.path.join(tmp, f"{task}.safetensors")
+    ck = args.checkpoint or os.path.join(tmp, f"{task}.safetensors")
     if not os.path.exists(ck):
         cmd = [args.bin, "policy", "init", "--out", ck, "--task", task, "--seed", "7"]
         if task != "flat":
@@ -233,7 +235,7 @@ def check_case(args, task, device, tmp, results):
     # the comparison exercises every path with O(1) values.
     gen = torch.Generator().manual_seed(11)
     with torch.no_grad():
-        for net in (model.mu_net, model.v_net):
+        for net in ((model.mu_net, model.v_net) if not args.checkpoint else ()):
             last = net.decoder[-1]
             last.weight.uniform_(-0.5, 0.5, generator=gen)
             last.bias.uniform_(-0.1, 0.1, generator=gen)
@@ -244,7 +246,7 @@ def check_case(args, task, device, tmp, results):
         meta = f.metadata()
     save_file({k: v.float().contiguous() for k, v in sd.items()}, ck2, metadata=meta)
     # Our f32 checkpoint is the truth: round the PyTorch copy to it.
-    model.load_state_dict({k: v.double() for k, v in load_file(ck2).items()})
+    model, c = load_torch_model(ck2)
 
     inp = random_inputs(c, args.batch, gen)
     inp = {k: v.float().double() for k, v in inp.items()}
@@ -324,6 +326,8 @@ def main():
     ap.add_argument("--batch", type=int, default=24)
     ap.add_argument("--hfield-dim", type=int, default=40)
     ap.add_argument("--paper", action="store_true", help="paper-size model (slower)")
+    ap.add_argument("--checkpoint", help="check this (e.g. exported Metamorph) checkpoint instead "
+                    "of fresh ones; --tasks then only names the case")
     args = ap.parse_args()
     torch.manual_seed(0)
     results = []
