@@ -78,10 +78,7 @@ pub trait BackendJob {
 pub fn on_device<J: BackendJob>(device: DeviceArg, job: J) -> Result<J::Out> {
     match resolve(device)? {
         Resolved::Cpu => job.run(&crate::reference::CpuBackend::new()),
-        Resolved::Wgpu(adapter) => {
-            let name = adapter.get_info().name;
-            bail!("device {name}: the GPU backend is not built into this binary yet; use --device cpu")
-        }
+        Resolved::Wgpu(adapter) => job.run(&crate::kernels::GpuBackend::new(adapter)?),
     }
 }
 
