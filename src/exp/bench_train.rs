@@ -33,17 +33,17 @@ pub struct BenchTrainArgs {
     pub rollout_iters: usize,
 }
 
-#[derive(Serialize)]
-struct BenchReport {
-    update_samples_per_s: f64,
-    rollout_samples_per_s: f64,
-    params: usize,
-    device: String,
-    threads: usize,
-    batch: usize,
-    envs: usize,
-    update_s: f64,
-    rollout_s: f64,
+#[derive(Serialize, Debug)]
+pub struct BenchReport {
+    pub update_samples_per_s: f64,
+    pub rollout_samples_per_s: f64,
+    pub params: usize,
+    pub device: String,
+    pub threads: usize,
+    pub batch: usize,
+    pub envs: usize,
+    pub update_s: f64,
+    pub rollout_s: f64,
 }
 
 /// Padded host observations: limb counts drawn in 3..=max_limbs, padded
@@ -80,8 +80,13 @@ pub fn random_obs(cfg: &ModelConfig, bsz: usize, rng: &mut ChaCha8Rng) -> HostOb
     }
 }
 
+/// Runs the benchmark and returns its figures.
+pub fn bench_report(a: &BenchTrainArgs) -> Result<BenchReport> {
+    on_device(a.device, Bench { a })
+}
+
 pub fn run_bench_train(a: &BenchTrainArgs) -> Result<()> {
-    let r = on_device(a.device, Bench { a })?;
+    let r = bench_report(a)?;
     if a.json {
         println!("{}", serde_json::to_string(&r)?);
     } else {
