@@ -28,6 +28,16 @@
 //! computes gradients only for trainable tensors and stops below the
 //! earliest trainable one in each net; Adam keeps moments only for
 //! trainable tensors. All tensors are batch-first.
+//!
+//! Device dispatch for commands: implement `exp::policy_cli::BackendJob` and
+//! call `exp::policy_cli::on_device(device_arg, job)` (cpu → CpuBackend,
+//! software/gpu → GpuBackend).
+//!
+//! Differences from Metamorph's module, by design: padded limb tokens are
+//! zeroed at the embedding (Metamorph passes them through; they are never
+//! attended to, so real limbs' outputs are identical, while mu on padded
+//! limbs differs and is masked out of logp); no dropout anywhere (Metamorph's
+//! PositionalEncoding keeps a hard-coded p = 0.1 in training mode).
 
 use super::config::ModelConfig;
 use super::init;
