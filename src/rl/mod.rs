@@ -1,1 +1,6 @@
 //! Rollouts, GAE, normalisers, PPO.
+
+pub mod gae;
+pub mod normalizer;
+pub mod robot_sampler;
+pub mod schedule;
