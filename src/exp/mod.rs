@@ -2,5 +2,7 @@
 
 pub mod bench_train;
 pub mod cli;
+pub mod config;
+pub mod metrics;
 pub mod policy_cli;
 pub mod run_cli;

@@ -39,7 +39,10 @@ impl RunningMeanStd {
 
     pub fn from_state(s: &[f64]) -> anyhow::Result<Self> {
         if s.len() < 3 || s.len() % 2 == 0 {
-            anyhow::bail!("running mean/std state has {} values, want 1 + 2·dim", s.len());
+            anyhow::bail!(
+                "running mean/std state has {} values, want 1 + 2·dim",
+                s.len()
+            );
         }
         let dim = (s.len() - 1) / 2;
         Ok(RunningMeanStd {
@@ -112,7 +115,12 @@ impl ObsNormalizer {
     pub fn normalize(&self, batch: &mut [f32]) {
         let dim = self.rms.dim();
         assert_eq!(batch.len() % dim, 0);
-        let scale: Vec<f64> = self.rms.var.iter().map(|v| 1.0 / (v + EPS).sqrt()).collect();
+        let scale: Vec<f64> = self
+            .rms
+            .var
+            .iter()
+            .map(|v| 1.0 / (v + EPS).sqrt())
+            .collect();
         for row in batch.chunks_mut(dim) {
             for ((x, m), s) in row.iter_mut().zip(&self.rms.mean).zip(&scale) {
                 *x = ((*x as f64 - m) * s).clamp(-self.clip, self.clip) as f32;
@@ -188,7 +196,9 @@ mod tests {
 
     #[test]
     fn merged_batches_match_the_whole() {
-        let data: Vec<f32> = (0..40).map(|i| ((i * 37) % 11) as f32 * 0.5 - 2.0).collect();
+        let data: Vec<f32> = (0..40)
+            .map(|i| ((i * 37) % 11) as f32 * 0.5 - 2.0)
+            .collect();
         // dim 2, 20 rows, merged as 3 batches of 7 + 7 + 6 rows
         let mut rms = RunningMeanStd::new(2);
         rms.update(&data[0..14], 7);
@@ -227,7 +237,10 @@ mod tests {
         rn.step(&mut r, &[false, true]);
         assert_eq!(rn.ret, vec![1.0, 0.0]);
         // returns so far {1, 3}: var 1 (prior count 1e-4 ≈ no weight)
-        assert!((r[0] - 1.0).abs() < 1e-3 && (r[1] - 3.0).abs() < 1e-3, "{r:?}");
+        assert!(
+            (r[0] - 1.0).abs() < 1e-3 && (r[1] - 3.0).abs() < 1e-3,
+            "{r:?}"
+        );
         let mut r = vec![2.0f32, 2.0];
         rn.step(&mut r, &[false, false]);
         assert_eq!(rn.ret, vec![2.5, 2.0]);

@@ -1,0 +1,272 @@
+//! Training configuration (TOML). Every section denies unknown keys, so a
+//! typo is an error naming the key and the file instead of a silent default.
+
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Config {
+    /// Free text shown in reports.
+    #[serde(default)]
+    pub name: String,
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    pub env: EnvConfig,
+    pub model: ModelConfig,
+    pub ppo: PpoConfig,
+    #[serde(default)]
+    pub run: RunConfig,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvConfig {
+    /// "flat", "variable" or "obstacle".
+    pub task: String,
+    /// How many robots of `--robots DIR` to train on (sorted by name; 0 = all).
+    #[serde(default)]
+    pub num_robots: usize,
+    /// The episode time limit in env steps (Metamorph: 1000).
+    #[serde(default = "default_episode_steps")]
+    pub episode_steps: usize,
+}
+
+fn default_episode_steps() -> usize {
+    1000
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModelConfig {
+    pub d_model: usize,
+    pub layers: usize,
+    pub heads: usize,
+    pub ff: usize,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpoConfig {
+    pub num_envs: usize,
+    /// Env steps per environment per iteration.
+    pub timesteps: usize,
+    /// Total env steps of the run; iterations = total / (num_envs · timesteps).
+    pub total_env_steps: usize,
+    pub epochs: usize,
+    pub minibatch: usize,
+    pub lr: f64,
+    #[serde(default = "d_adam_eps")]
+    pub adam_eps: f64,
+    #[serde(default = "d_warmup_iters")]
+    pub warmup_iters: usize,
+    #[serde(default = "d_warmup_factor")]
+    pub warmup_factor: f64,
+    #[serde(default = "d_clip")]
+    pub clip_eps: f64,
+    #[serde(default = "d_clip")]
+    pub value_clip_eps: f64,
+    #[serde(default = "d_gamma")]
+    pub gamma: f64,
+    #[serde(default = "d_lambda")]
+    pub gae_lambda: f64,
+    #[serde(default = "d_value_coef")]
+    pub value_coef: f64,
+    /// Metamorph: 0 (the loss head has no entropy term; anything else is rejected).
+    #[serde(default)]
+    pub entropy_coef: f64,
+    #[serde(default = "d_max_grad_norm")]
+    pub max_grad_norm: f64,
+    /// Stop the update when a minibatch's approx KL exceeds this (≤ 0: never).
+    /// Metamorph: KL_TARGET_COEF 20 × 0.01.
+    #[serde(default = "d_target_kl")]
+    pub target_kl: f64,
+    /// The fixed policy std.
+    #[serde(default = "d_action_std")]
+    pub action_std: f64,
+    #[serde(default = "d_norm_clip")]
+    pub obs_clip: f64,
+    #[serde(default = "d_norm_clip")]
+    pub reward_clip: f64,
+    #[serde(default = "d_true")]
+    pub normalize_obs: bool,
+    #[serde(default = "d_true")]
+    pub normalize_reward: bool,
+    /// Iterations of uniform robot sampling before the ∝ 1/episode-length one.
+    #[serde(default = "d_uniform_iters")]
+    pub uniform_sampling_iters: usize,
+}
+
+fn d_adam_eps() -> f64 {
+    1e-5
+}
+fn d_warmup_iters() -> usize {
+    5
+}
+fn d_warmup_factor() -> f64 {
+    0.1
+}
+fn d_clip() -> f64 {
+    0.2
+}
+fn d_gamma() -> f64 {
+    0.99
+}
+fn d_lambda() -> f64 {
+    0.95
+}
+fn d_value_coef() -> f64 {
+    0.5
+}
+fn d_max_grad_norm() -> f64 {
+    0.5
+}
+fn d_target_kl() -> f64 {
+    0.2
+}
+fn d_action_std() -> f64 {
+    0.9
+}
+fn d_norm_clip() -> f64 {
+    10.0
+}
+fn d_true() -> bool {
+    true
+}
+fn d_uniform_iters() -> usize {
+    30
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    /// Save iter_NNNNNN.safetensors every this many iterations.
+    #[serde(default = "d_checkpoint_every")]
+    pub checkpoint_every: usize,
+}
+
+fn d_checkpoint_every() -> usize {
+    10
+}
+
+impl Default for RunConfig {
+    fn default() -> Self {
+        RunConfig {
+            checkpoint_every: d_checkpoint_every(),
+        }
+    }
+}
+
+pub const TASKS: [&str; 3] = ["flat", "variable", "obstacle"];
+
+impl Config {
+    pub fn load(path: &Path) -> Result<Self> {
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// `origin` names the file in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Self> {
+        let cfg: Config = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+        cfg.validate()
+            .with_context(|| format!("{origin}: invalid config"))?;
+        Ok(cfg)
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("a config always serialises")
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        let p = &self.ppo;
+        if !TASKS.contains(&self.env.task.as_str()) {
+            bail!("env.task = {:?}: want one of {TASKS:?}", self.env.task);
+        }
+        if p.num_envs == 0 || p.timesteps == 0 || p.epochs == 0 || p.minibatch == 0 {
+            bail!("ppo.num_envs, ppo.timesteps, ppo.epochs and ppo.minibatch must be > 0");
+        }
+        if p.minibatch > p.num_envs * p.timesteps {
+            bail!(
+                "ppo.minibatch = {} is larger than a rollout (num_envs·timesteps = {})",
+                p.minibatch,
+                p.num_envs * p.timesteps
+            );
+        }
+        if p.total_env_steps < p.num_envs * p.timesteps {
+            bail!("ppo.total_env_steps is less than one iteration");
+        }
+        if p.entropy_coef != 0.0 {
+            bail!(
+                "ppo.entropy_coef = {}: only 0 is supported (Metamorph's; the std is fixed)",
+                p.entropy_coef
+            );
+        }
+        if self.model.heads == 0 || self.model.d_model % self.model.heads != 0 {
+            bail!("model.d_model must be a multiple of model.heads");
+        }
+        if self.env.episode_steps == 0 {
+            bail!("env.episode_steps must be > 0");
+        }
+        Ok(())
+    }
+
+    /// Iterations of the whole run.
+    pub fn iterations(&self) -> usize {
+        self.ppo.total_env_steps / (self.ppo.num_envs * self.ppo.timesteps)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const GOOD: &str = r#"
+        seed = 3
+        [env]
+        task = "flat"
+        [model]
+        d_model = 32
+        layers = 1
+        heads = 2
+        ff = 64
+        [ppo]
+        num_envs = 2
+        timesteps = 8
+        total_env_steps = 32
+        epochs = 2
+        minibatch = 8
+        lr = 3e-4
+    "#;
+
+    #[test]
+    fn parses_with_metamorph_defaults() {
+        let c = Config::parse(GOOD, "good.toml").unwrap();
+        assert_eq!(c.iterations(), 2);
+        assert_eq!(c.ppo.gamma, 0.99);
+        assert_eq!(c.ppo.target_kl, 0.2);
+        assert_eq!(c.env.episode_steps, 1000);
+        let back = Config::parse(&c.to_toml(), "round").unwrap();
+        assert_eq!(back, c);
+    }
+
+    #[test]
+    fn unknown_key_names_key_and_file() {
+        let bad = GOOD.replace("epochs = 2", "epochs = 2\nepohcs = 3");
+        let e = format!("{:#}", Config::parse(&bad, "configs/x.toml").unwrap_err());
+        assert!(e.contains("epohcs") && e.contains("configs/x.toml"), "{e}");
+    }
+
+    #[test]
+    fn bad_values_are_errors() {
+        let e = Config::parse(&GOOD.replace("\"flat\"", "\"moon\""), "f.toml").unwrap_err();
+        assert!(format!("{e:#}").contains("env.task"));
+        let e = Config::parse(&GOOD.replace("minibatch = 8", "minibatch = 99"), "f.toml");
+        assert!(format!("{:#}", e.unwrap_err()).contains("ppo.minibatch"));
+    }
+}
