@@ -3,4 +3,5 @@
 pub mod gae;
 pub mod normalizer;
 pub mod robot_sampler;
+pub mod rollout;
 pub mod schedule;
