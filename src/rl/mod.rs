@@ -1,7 +1,9 @@
 //! Rollouts, GAE, normalisers, PPO.
 
+pub mod env_api;
 pub mod gae;
 pub mod normalizer;
+pub mod ppo;
 pub mod robot_sampler;
 pub mod rollout;
 pub mod schedule;

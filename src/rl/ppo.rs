@@ -1,0 +1,329 @@
+//! PPO as Metamorph runs it, one iteration at a time, top to bottom:
+//! collect `timesteps` steps of every env with actions ~ N(mu, std²), add the
+//! bootstrap γ·V(final obs) on time-limit truncations, GAE, normalise the
+//! advantages over the whole rollout, then `epochs` passes of shuffled
+//! minibatches (forward, backward and Adam on the policy's device), stopping
+//! the update early when a minibatch's approx KL exceeds the target.
+
+use super::env_api::{Episode, LossScalars, ObsBatch, PolicyApi, StepConfig, VecEnvApi};
+use super::normalizer::{ObsNormalizer, RewardNormalizer};
+use super::robot_sampler::RobotSampler;
+use super::rollout::{RolloutBuffer, StepRecord, Widths};
+use super::schedule::LrSchedule;
+use crate::device::backend::{AdamConfig, PpoLossConfig};
+use crate::exp::config::PpoConfig;
+use anyhow::{ensure, Result};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+/// What one iteration reports (becomes a metrics row).
+#[derive(Clone, Debug, PartialEq)]
+pub struct IterStats {
+    /// Counted from 1.
+    pub iteration: usize,
+    pub env_steps: usize,
+    pub episodes: usize,
+    pub mean_return: Option<f64>,
+    pub mean_ep_len: Option<f64>,
+    pub pi_loss: f64,
+    pub val_loss: f64,
+    pub approx_kl: f64,
+    pub grad_norm: f64,
+    pub lr: f64,
+    /// Adam steps taken (fewer than epochs × minibatches after an early stop).
+    pub updates: usize,
+}
+
+/// The state PPO carries from one iteration to the next (all of it saved
+/// in a checkpoint, so a resumed run goes on with the same statistics).
+pub struct PpoState {
+    pub obs_norm: ObsNormalizer,
+    pub rew_norm: RewardNormalizer,
+    pub sampler: RobotSampler,
+    /// Iterations done.
+    pub iteration: usize,
+}
+
+impl PpoState {
+    pub fn new(cfg: &PpoConfig, obs_dim: usize, num_robots: usize) -> Self {
+        PpoState {
+            obs_norm: ObsNormalizer::new(obs_dim, cfg.obs_clip),
+            rew_norm: RewardNormalizer::new(cfg.num_envs, cfg.gamma, cfg.reward_clip),
+            sampler: RobotSampler::new(num_robots, cfg.uniform_sampling_iters),
+            iteration: 0,
+        }
+    }
+}
+
+/// An independent random stream per (seed, iteration, purpose): a resumed
+/// run draws exactly what the uninterrupted one would have.
+pub fn stream(seed: u64, iteration: usize, purpose: u64) -> ChaCha8Rng {
+    let mut r = ChaCha8Rng::seed_from_u64(seed);
+    r.set_stream(((iteration as u64) << 8) | purpose);
+    r
+}
+
+const ACTION_NOISE: u64 = 1;
+const MINIBATCH_ORDER: u64 = 2;
+
+/// `log N(act; mu, std²)` summed over the valid slots, per row.
+pub fn gaussian_logp(
+    mu: &[f32],
+    act: &[f32],
+    act_mask: &[f32],
+    std: f64,
+    width: usize,
+) -> Vec<f32> {
+    let c = std.ln() + 0.5 * (2.0 * std::f64::consts::PI).ln();
+    mu.chunks(width)
+        .zip(act.chunks(width))
+        .zip(act_mask.chunks(width))
+        .map(|((m, a), k)| {
+            let mut s = 0f64;
+            for i in 0..width {
+                if k[i] < 0.5 {
+                    let z = (a[i] as f64 - m[i] as f64) / std;
+                    s += -0.5 * z * z - c;
+                }
+            }
+            s as f32
+        })
+        .collect()
+}
+
+pub struct Ppo<E: VecEnvApi, P: PolicyApi> {
+    pub cfg: PpoConfig,
+    pub seed: u64,
+    pub max_iters: usize,
+    pub env: E,
+    pub policy: P,
+    pub state: PpoState,
+    buffer: RolloutBuffer,
+    /// The normalised current observation (normalised once, when it arrived).
+    current: Option<ObsBatch>,
+}
+
+impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
+    pub fn new(
+        cfg: PpoConfig,
+        seed: u64,
+        max_iters: usize,
+        env: E,
+        policy: P,
+        state: PpoState,
+    ) -> Result<Self> {
+        ensure!(
+            env.num_envs() == cfg.num_envs,
+            "env count differs from ppo.num_envs"
+        );
+        let probe = env.observe();
+        let w = Widths {
+            obs: probe.obs.len() / probe.n,
+            obs_mask: probe.obs_mask.len() / probe.n,
+            act: probe.act_mask.len() / probe.n,
+            hfield: probe.hfield.len() / probe.n,
+        };
+        ensure!(
+            w.obs == state.obs_norm.rms.dim(),
+            "observation width differs from the normaliser's"
+        );
+        let buffer = RolloutBuffer::new(cfg.timesteps, cfg.num_envs, w);
+        Ok(Ppo {
+            cfg,
+            seed,
+            max_iters,
+            env,
+            policy,
+            state,
+            buffer,
+            current: None,
+        })
+    }
+
+    pub fn schedule(&self) -> LrSchedule {
+        LrSchedule {
+            base_lr: self.cfg.lr,
+            max_iters: self.max_iters,
+            warmup_iters: self.cfg.warmup_iters,
+            warmup_factor: self.cfg.warmup_factor,
+        }
+    }
+
+    fn step_config(&self, lr: f64) -> StepConfig {
+        let c = &self.cfg;
+        StepConfig {
+            loss: PpoLossConfig {
+                std: c.action_std as f32,
+                clip_eps: c.clip_eps as f32,
+                value_clip_eps: c.value_clip_eps as f32,
+                value_coef: c.value_coef as f32,
+            },
+            adam: AdamConfig {
+                lr: lr as f32,
+                eps: c.adam_eps as f32,
+                max_grad_norm: c.max_grad_norm as f32,
+                ..AdamConfig::default()
+            },
+        }
+    }
+
+    /// The current observation, normalised (merging it into the running
+    /// statistics the first time it is seen).
+    fn current_obs(&mut self) -> ObsBatch {
+        if let Some(o) = &self.current {
+            return o.clone();
+        }
+        let mut o = self.env.observe();
+        if self.cfg.normalize_obs {
+            self.state.obs_norm.update_and_normalize(&mut o.obs);
+        }
+        self.current = Some(o.clone());
+        o
+    }
+
+    /// One full iteration: rollout, GAE, update.
+    pub fn iteration(&mut self) -> Result<IterStats> {
+        let it = self.state.iteration;
+        let lr = self.schedule().lr(it);
+        let step_cfg = self.step_config(lr);
+        let (n, std) = (self.cfg.num_envs, self.cfg.action_std);
+        let gamma = self.cfg.gamma;
+        let act_w = self.buffer.w.act;
+        self.env.set_robot_weights(&self.state.sampler.weights(it));
+
+        // ---- rollout ----
+        let mut noise = stream(self.seed, it, ACTION_NOISE);
+        let mut episodes: Vec<Episode> = Vec::new();
+        self.buffer.clear();
+        for _ in 0..self.cfg.timesteps {
+            let obs = self.current_obs();
+            let (mu, val) = self.policy.act(&obs)?;
+            let mut act = vec![0f32; mu.len()];
+            for (i, a) in act.iter_mut().enumerate() {
+                let z: f64 = StandardNormal.sample(&mut noise);
+                // padded slots stay 0: no joint reads them, and logp skips them
+                if obs.act_mask[i] < 0.5 {
+                    *a = (mu[i] as f64 + std * z) as f32;
+                }
+            }
+            let logp = gaussian_logp(&mu, &act, &obs.act_mask, std, act_w);
+            let out = self.env.step(&act)?;
+            self.current = None;
+            let done: Vec<bool> = (0..n)
+                .map(|e| out.terminated[e] || out.truncated[e])
+                .collect();
+            let mut rew = out.reward.clone();
+            if self.cfg.normalize_reward {
+                self.state.rew_norm.step(&mut rew, &done);
+            }
+            if !out.final_envs.is_empty() {
+                // time limit, not failure: the episode would have gone on
+                let mut fin = out.final_obs.clone();
+                if self.cfg.normalize_obs {
+                    self.state.obs_norm.normalize(&mut fin.obs);
+                }
+                let (_, v_final) = self.policy.act(&fin)?;
+                for (k, &e) in out.final_envs.iter().enumerate() {
+                    rew[e] += (gamma * v_final[k] as f64) as f32;
+                }
+            }
+            self.buffer.push(&StepRecord {
+                obs: &obs.obs,
+                obs_mask: &obs.obs_mask,
+                act_mask: &obs.act_mask,
+                hfield: &obs.hfield,
+                act: &act,
+                logp: &logp,
+                val: &val,
+                rew: &rew,
+                done: &done,
+            });
+            for ep in &out.episodes {
+                self.state.sampler.record_episode(ep.robot, ep.len);
+            }
+            episodes.extend(out.episodes);
+        }
+        let next = self.current_obs();
+        let (_, next_val) = self.policy.act(&next)?;
+        self.buffer.finish(&next_val, gamma, self.cfg.gae_lambda);
+
+        // ---- update ----
+        let mut order = stream(self.seed, it, MINIBATCH_ORDER);
+        let mut sum = LossScalars::default();
+        let (mut evaluated, mut updates, mut grad_norm_sum) = (0usize, 0usize, 0f64);
+        'epochs: for _ in 0..self.cfg.epochs {
+            for idx in self
+                .buffer
+                .minibatch_indices(self.cfg.minibatch, &mut order)
+            {
+                let mb = self.buffer.gather(&idx);
+                let s = self.policy.compute_gradients(&mb, &step_cfg)?;
+                ensure!(
+                    s.loss.is_finite(),
+                    "PPO loss is not finite at iteration {}",
+                    it + 1
+                );
+                sum.pi_loss += s.pi_loss;
+                sum.val_loss += s.val_loss;
+                sum.approx_kl += s.approx_kl;
+                evaluated += 1;
+                if self.cfg.target_kl > 0.0 && s.approx_kl > self.cfg.target_kl {
+                    break 'epochs; // Metamorph: stop before this step
+                }
+                grad_norm_sum += self.policy.apply_gradients(&step_cfg)?;
+                updates += 1;
+            }
+        }
+
+        self.state.iteration += 1;
+        let k = evaluated.max(1) as f64;
+        let n_ep = episodes.len();
+        let mean = |f: &dyn Fn(&Episode) -> f64| {
+            (n_ep > 0).then(|| episodes.iter().map(f).sum::<f64>() / n_ep as f64)
+        };
+        Ok(IterStats {
+            iteration: it + 1,
+            env_steps: (it + 1) * n * self.cfg.timesteps,
+            episodes: n_ep,
+            mean_return: mean(&|e| e.ret),
+            mean_ep_len: mean(&|e| e.len as f64),
+            pi_loss: sum.pi_loss / k,
+            val_loss: sum.val_loss / k,
+            approx_kl: sum.approx_kl / k,
+            grad_norm: if updates > 0 {
+                grad_norm_sum / updates as f64
+            } else {
+                0.0
+            },
+            lr,
+            updates,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn logp_skips_padded_slots() {
+        let mu = [0.0f32, 1.0, 5.0];
+        let act = [0.9f32, 1.0, -3.0];
+        let mask = [0.0f32, 0.0, 1.0];
+        let lp = gaussian_logp(&mu, &act, &mask, 0.9, 3)[0] as f64;
+        let c = 0.9f64.ln() + 0.5 * (2.0 * std::f64::consts::PI).ln();
+        let want = -0.5 * 1.0 - c + (-c);
+        assert!((lp - want).abs() < 1e-5, "{lp} vs {want}");
+    }
+
+    #[test]
+    fn streams_are_independent_and_reproducible() {
+        use rand::RngCore;
+        let a = stream(1, 3, ACTION_NOISE).next_u64();
+        assert_eq!(a, stream(1, 3, ACTION_NOISE).next_u64());
+        assert_ne!(a, stream(1, 4, ACTION_NOISE).next_u64());
+        assert_ne!(a, stream(1, 3, MINIBATCH_ORDER).next_u64());
+        assert_ne!(a, stream(2, 3, ACTION_NOISE).next_u64());
+    }
+}
