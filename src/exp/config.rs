@@ -223,10 +223,9 @@ impl Config {
 }
 
 #[cfg(test)]
-mod tests {
-    use super::*;
-
-    const GOOD: &str = r#"
+pub(crate) mod tests_support {
+    /// A tiny valid config for unit tests.
+    pub const TINY: &str = r#"
         seed = 3
         [env]
         task = "flat"
@@ -243,6 +242,13 @@ mod tests {
         minibatch = 8
         lr = 3e-4
     "#;
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    use super::tests_support::TINY as GOOD;
 
     #[test]
     fn parses_with_metamorph_defaults() {

@@ -1,0 +1,103 @@
+//! PPO's carried state in a checkpoint: the observation statistics as f32
+//! tensors `obs_rms.mean|var` (what another tool reads, as Metamorph's
+//! ob_rms), and the whole state exactly (f64 bit patterns) in the metadata
+//! key `morphadapt.ppo_state`, so a resumed run continues bit for bit.
+
+use super::normalizer::{ObsNormalizer, RewardNormalizer, RunningMeanStd};
+use super::ppo::PpoState;
+use super::robot_sampler::RobotSampler;
+use crate::exp::checkpoint::{Checkpoint, HostTensor};
+use anyhow::{Context, Result};
+use serde::{Deserialize, Serialize};
+
+pub const META_PPO_STATE: &str = "morphadapt.ppo_state";
+
+#[derive(Serialize, Deserialize)]
+struct Saved {
+    iteration: usize,
+    obs_rms: Vec<u64>,
+    obs_clip: u64,
+    rew_rms: Vec<u64>,
+    rew_ret: Vec<u64>,
+    rew_gamma: u64,
+    rew_clip: u64,
+    sampler: RobotSampler,
+}
+
+fn bits(v: &[f64]) -> Vec<u64> {
+    v.iter().map(|x| x.to_bits()).collect()
+}
+fn unbits(v: &[u64]) -> Vec<f64> {
+    v.iter().map(|&x| f64::from_bits(x)).collect()
+}
+
+pub fn save_state(s: &PpoState, ck: &mut Checkpoint) {
+    let rms = &s.obs_norm.rms;
+    let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
+    ck.insert_tensor("obs_rms.mean", HostTensor::new(vec![rms.dim()], f32s(&rms.mean)));
+    ck.insert_tensor("obs_rms.var", HostTensor::new(vec![rms.dim()], f32s(&rms.var)));
+    let saved = Saved {
+        iteration: s.iteration,
+        obs_rms: bits(&rms.to_state()),
+        obs_clip: s.obs_norm.clip.to_bits(),
+        rew_rms: bits(&s.rew_norm.rms.to_state()),
+        rew_ret: bits(&s.rew_norm.ret),
+        rew_gamma: s.rew_norm.gamma.to_bits(),
+        rew_clip: s.rew_norm.clip.to_bits(),
+        sampler: s.sampler.clone(),
+    };
+    ck.set_metadata(
+        META_PPO_STATE,
+        serde_json::to_string(&saved).expect("state serialises"),
+    );
+}
+
+pub fn load_state(ck: &Checkpoint) -> Result<PpoState> {
+    let text = ck
+        .meta(META_PPO_STATE)
+        .with_context(|| format!("{}: no metadata {META_PPO_STATE} (not a pretrain checkpoint)", ck.origin()))?;
+    let s: Saved = serde_json::from_str(text)
+        .with_context(|| format!("{}: metadata {META_PPO_STATE} is malformed", ck.origin()))?;
+    Ok(PpoState {
+        obs_norm: ObsNormalizer {
+            rms: RunningMeanStd::from_state(&unbits(&s.obs_rms))?,
+            clip: f64::from_bits(s.obs_clip),
+        },
+        rew_norm: RewardNormalizer {
+            rms: RunningMeanStd::from_state(&unbits(&s.rew_rms))?,
+            ret: unbits(&s.rew_ret),
+            gamma: f64::from_bits(s.rew_gamma),
+            clip: f64::from_bits(s.rew_clip),
+        },
+        sampler: s.sampler,
+        iteration: s.iteration,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::exp::config::Config;
+
+    #[test]
+    fn state_round_trips_exactly_through_a_file() {
+        let cfg = Config::parse(crate::exp::config::tests_support::TINY, "tiny").unwrap();
+        let mut s = PpoState::new(&cfg.ppo, 4, 3);
+        let mut b = vec![0.1f32, 0.2, 0.3, 0.4, 1.7, -2.2, 0.9, 3.1];
+        s.obs_norm.update_and_normalize(&mut b);
+        s.rew_norm.step(&mut vec![0.3; cfg.ppo.num_envs], &vec![false; cfg.ppo.num_envs]);
+        s.sampler.record_episode(2, 17);
+        s.iteration = 5;
+        let mut ck = Checkpoint::new();
+        save_state(&s, &mut ck);
+        let dir = std::env::temp_dir().join(format!("morphadapt-state-{}", std::process::id()));
+        let p = dir.join("s.safetensors");
+        ck.save(&p).unwrap();
+        let back = load_state(&Checkpoint::load(&p).unwrap()).unwrap();
+        assert_eq!(back.obs_norm, s.obs_norm);
+        assert_eq!(back.rew_norm, s.rew_norm);
+        assert_eq!(back.sampler.mean_len(2), 17.0);
+        assert_eq!(back.iteration, 5);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
