@@ -5,6 +5,8 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+pub use crate::model::config::ModelConfig;
+
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Config {
@@ -14,6 +16,8 @@ pub struct Config {
     #[serde(default = "default_seed")]
     pub seed: u64,
     pub env: EnvConfig,
+    /// The model sizes (the model's own section type; the decoder and
+    /// heightfield encoder follow from the task).
     pub model: ModelConfig,
     pub ppo: PpoConfig,
     #[serde(default)]
@@ -32,22 +36,6 @@ pub struct EnvConfig {
     /// How many robots of `--robots DIR` to train on (sorted by name; 0 = all).
     #[serde(default)]
     pub num_robots: usize,
-    /// The episode time limit in env steps (Metamorph: 1000).
-    #[serde(default = "default_episode_steps")]
-    pub episode_steps: usize,
-}
-
-fn default_episode_steps() -> usize {
-    1000
-}
-
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ModelConfig {
-    pub d_model: usize,
-    pub layers: usize,
-    pub heads: usize,
-    pub ff: usize,
 }
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -148,6 +136,10 @@ pub struct RunConfig {
     /// Save iter_NNNNNN.safetensors every this many iterations.
     #[serde(default = "d_checkpoint_every")]
     pub checkpoint_every: usize,
+    /// Run this many iterations instead of total_env_steps / (num_envs · timesteps)
+    /// (the lr schedule spans them).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub iterations: Option<usize>,
 }
 
 fn d_checkpoint_every() -> usize {
@@ -158,6 +150,7 @@ impl Default for RunConfig {
     fn default() -> Self {
         RunConfig {
             checkpoint_every: d_checkpoint_every(),
+            iterations: None,
         }
     }
 }
@@ -210,15 +203,21 @@ impl Config {
         if self.model.heads == 0 || self.model.d_model % self.model.heads != 0 {
             bail!("model.d_model must be a multiple of model.heads");
         }
-        if self.env.episode_steps == 0 {
-            bail!("env.episode_steps must be > 0");
+        if self.run.checkpoint_every == 0 {
+            bail!("run.checkpoint_every must be > 0");
         }
+        if self.run.iterations == Some(0) {
+            bail!("run.iterations must be > 0");
+        }
+        self.model.validate()?;
         Ok(())
     }
 
     /// Iterations of the whole run.
     pub fn iterations(&self) -> usize {
-        self.ppo.total_env_steps / (self.ppo.num_envs * self.ppo.timesteps)
+        self.run
+            .iterations
+            .unwrap_or(self.ppo.total_env_steps / (self.ppo.num_envs * self.ppo.timesteps))
     }
 }
 
@@ -256,7 +255,6 @@ mod tests {
         assert_eq!(c.iterations(), 2);
         assert_eq!(c.ppo.gamma, 0.99);
         assert_eq!(c.ppo.target_kl, 0.2);
-        assert_eq!(c.env.episode_steps, 1000);
         let back = Config::parse(&c.to_toml(), "round").unwrap();
         assert_eq!(back, c);
     }

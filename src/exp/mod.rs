@@ -4,6 +4,8 @@ pub mod bench_train;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
+pub mod eval;
 pub mod metrics;
 pub mod policy_cli;
+pub mod pretrain;
 pub mod run_cli;

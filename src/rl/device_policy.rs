@@ -71,7 +71,8 @@ impl<B: Backend> PolicyApi for DevicePolicy<'_, B> {
         let d = upload_obs(b, n, &mb.obs, &mb.obs_mask, &mb.act_mask, &mb.hfield);
         let act = b.upload(&mb.act, &[n, mb.act.len() / n]);
         let col = |v: &[f32]| b.upload(v, &[n, 1]);
-        let (logp_old, val_old, ret, adv) = (col(&mb.logp), col(&mb.val), col(&mb.ret), col(&mb.adv));
+        let (logp_old, val_old, ret, adv) =
+            (col(&mb.logp), col(&mb.val), col(&mb.ret), col(&mb.adv));
         let g = self.model.ppo_grads(
             b,
             &ac::PpoMinibatch {

@@ -1,5 +1,6 @@
 //! Rollouts, GAE, normalisers, PPO.
 
+pub mod device_policy;
 pub mod env_api;
 pub mod gae;
 pub mod normalizer;
@@ -7,3 +8,5 @@ pub mod ppo;
 pub mod robot_sampler;
 pub mod rollout;
 pub mod schedule;
+pub mod state_io;
+pub mod toy_env;

@@ -34,8 +34,14 @@ fn unbits(v: &[u64]) -> Vec<f64> {
 pub fn save_state(s: &PpoState, ck: &mut Checkpoint) {
     let rms = &s.obs_norm.rms;
     let f32s = |v: &[f64]| v.iter().map(|&x| x as f32).collect::<Vec<_>>();
-    ck.insert_tensor("obs_rms.mean", HostTensor::new(vec![rms.dim()], f32s(&rms.mean)));
-    ck.insert_tensor("obs_rms.var", HostTensor::new(vec![rms.dim()], f32s(&rms.var)));
+    ck.insert_tensor(
+        "obs_rms.mean",
+        HostTensor::new(vec![rms.dim()], f32s(&rms.mean)),
+    );
+    ck.insert_tensor(
+        "obs_rms.var",
+        HostTensor::new(vec![rms.dim()], f32s(&rms.var)),
+    );
     let saved = Saved {
         iteration: s.iteration,
         obs_rms: bits(&rms.to_state()),
@@ -53,9 +59,12 @@ pub fn save_state(s: &PpoState, ck: &mut Checkpoint) {
 }
 
 pub fn load_state(ck: &Checkpoint) -> Result<PpoState> {
-    let text = ck
-        .meta(META_PPO_STATE)
-        .with_context(|| format!("{}: no metadata {META_PPO_STATE} (not a pretrain checkpoint)", ck.origin()))?;
+    let text = ck.meta(META_PPO_STATE).with_context(|| {
+        format!(
+            "{}: no metadata {META_PPO_STATE} (not a pretrain checkpoint)",
+            ck.origin()
+        )
+    })?;
     let s: Saved = serde_json::from_str(text)
         .with_context(|| format!("{}: metadata {META_PPO_STATE} is malformed", ck.origin()))?;
     Ok(PpoState {
@@ -85,7 +94,10 @@ mod tests {
         let mut s = PpoState::new(&cfg.ppo, 4, 3);
         let mut b = vec![0.1f32, 0.2, 0.3, 0.4, 1.7, -2.2, 0.9, 3.1];
         s.obs_norm.update_and_normalize(&mut b);
-        s.rew_norm.step(&mut vec![0.3; cfg.ppo.num_envs], &vec![false; cfg.ppo.num_envs]);
+        s.rew_norm.step(
+            &mut vec![0.3; cfg.ppo.num_envs],
+            &vec![false; cfg.ppo.num_envs],
+        );
         s.sampler.record_episode(2, 17);
         s.iteration = 5;
         let mut ck = Checkpoint::new();

@@ -1,0 +1,188 @@
+//! `morphadapt eval`: a checkpoint's policy at its mean action (no noise),
+//! observations normalised with the statistics frozen in the checkpoint;
+//! per robot, the mean and std of the return over N episodes.
+
+use super::checkpoint::Checkpoint;
+use super::pretrain::{list_robots, robot_name, EnvFactory, RunLayout, META_ROBOTS, META_TASK};
+use crate::device::{Backend, DeviceArg};
+use crate::model::ActorCritic;
+use crate::rl::device_policy::DevicePolicy;
+use crate::rl::env_api::{PolicyApi, VecEnvApi};
+use crate::rl::state_io;
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct RobotEval {
+    pub robot: String,
+    pub mean_return: f64,
+    pub std_return: f64,
+    pub episodes: usize,
+}
+
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct EvalReport {
+    pub robots: Vec<RobotEval>,
+    /// Mean over robots of their mean return.
+    pub mean_return: f64,
+}
+
+pub struct EvalOptions {
+    /// A checkpoint file or a run directory (its final, else latest, checkpoint).
+    pub checkpoint: PathBuf,
+    /// Empty: the run's own robots.
+    pub robots: Vec<PathBuf>,
+    /// None: the run's own task.
+    pub task: Option<String>,
+    pub episodes: usize,
+    pub device: DeviceArg,
+    pub seed: u64,
+}
+
+pub fn resolve_checkpoint(p: &Path) -> Result<PathBuf> {
+    if p.is_dir() {
+        let layout = RunLayout::new(p);
+        if layout.final_().exists() {
+            return Ok(layout.final_());
+        }
+        return match layout.latest_checkpoint()? {
+            Some((c, _)) => Ok(c),
+            None => bail!("{} holds no checkpoint", p.display()),
+        };
+    }
+    if !p.exists() {
+        bail!("checkpoint {} does not exist", p.display());
+    }
+    Ok(p.to_path_buf())
+}
+
+pub fn eval<F: EnvFactory>(o: &EvalOptions, factory: &F) -> Result<EvalReport> {
+    if o.episodes == 0 {
+        bail!("--episodes must be > 0");
+    }
+    let path = resolve_checkpoint(&o.checkpoint)?;
+    match crate::device::select::resolve(o.device)? {
+        crate::device::Resolved::Cpu => {
+            let b = crate::reference::CpuBackend::new();
+            eval_on(&b, &path, o, factory)
+        }
+        crate::device::Resolved::Wgpu(a) => bail!(
+            "eval on adapter {:?}: the GPU backend is not wired into eval in this build; use --device cpu",
+            a.get_info().name
+        ),
+    }
+}
+
+fn eval_on<B: Backend, F: EnvFactory>(
+    b: &B,
+    path: &Path,
+    o: &EvalOptions,
+    factory: &F,
+) -> Result<EvalReport> {
+    let (model, ck) = ActorCritic::<B>::load(b, path)?;
+    let robots = if o.robots.is_empty() {
+        run_robots(&ck)?
+    } else {
+        list_robots(&o.robots)?
+    };
+    let task = match &o.task {
+        Some(t) => t.clone(),
+        None => ck
+            .meta(META_TASK)
+            .map(str::to_string)
+            .with_context(|| format!("{}: no task in the metadata; give --task", ck.origin()))?,
+    };
+    let state = state_io::load_state(&ck)?;
+    let mut policy = DevicePolicy::new(b, model);
+    let mut rows = Vec::new();
+    for (k, r) in robots.iter().enumerate() {
+        let env = factory.make(
+            std::slice::from_ref(r),
+            &task,
+            o.episodes,
+            o.seed.wrapping_add(k as u64),
+        )?;
+        let rets = episode_returns(env, &mut policy, &state.obs_norm)?;
+        let n = rets.len() as f64;
+        let mean = rets.iter().sum::<f64>() / n;
+        let std = (rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+        rows.push(RobotEval {
+            robot: robot_name(r),
+            mean_return: mean,
+            std_return: std,
+            episodes: rets.len(),
+        });
+    }
+    let mean_return = rows.iter().map(|r| r.mean_return).sum::<f64>() / rows.len().max(1) as f64;
+    Ok(EvalReport {
+        robots: rows,
+        mean_return,
+    })
+}
+
+/// The robot files a pretrain checkpoint was trained on.
+pub fn run_robots(ck: &Checkpoint) -> Result<Vec<PathBuf>> {
+    let s = ck.meta(META_ROBOTS).with_context(|| {
+        format!(
+            "{}: no robot list in the metadata; give --robots",
+            ck.origin()
+        )
+    })?;
+    serde_json::from_str(s)
+        .with_context(|| format!("{}: metadata {META_ROBOTS} is malformed", ck.origin()))
+}
+
+/// Runs every env to the end of its first episode with the mean action;
+/// returns those episodes' returns (env order).
+pub fn episode_returns<E: VecEnvApi, P: PolicyApi>(
+    mut env: E,
+    policy: &mut P,
+    obs_norm: &crate::rl::normalizer::ObsNormalizer,
+) -> Result<Vec<f64>> {
+    let n = env.num_envs();
+    env.set_robot_weights(&vec![1.0 / env.num_robots() as f64; env.num_robots()]);
+    let mut ret: Vec<Option<f64>> = vec![None; n];
+    // the time limit ends every episode; this only guards a broken env
+    for _ in 0..100_000 {
+        if ret.iter().all(Option::is_some) {
+            break;
+        }
+        let mut obs = env.observe();
+        obs_norm.normalize(&mut obs.obs);
+        let (mu, _) = policy.act(&obs)?;
+        let out = env.step(&mu)?;
+        for ep in out.episodes {
+            if ret[ep.env].is_none() {
+                ret[ep.env] = Some(ep.ret);
+            }
+        }
+    }
+    ret.into_iter()
+        .map(|r| r.context("an evaluation episode never ended"))
+        .collect()
+}
+
+impl EvalReport {
+    pub fn table(&self) -> String {
+        let w = self
+            .robots
+            .iter()
+            .map(|r| r.robot.len())
+            .max()
+            .unwrap_or(5)
+            .max(5);
+        let mut s = format!(
+            "{:w$}  {:>12}  {:>10}  {:>8}\n",
+            "robot", "mean return", "std", "episodes"
+        );
+        for r in &self.robots {
+            s.push_str(&format!(
+                "{:w$}  {:>12.1}  {:>10.1}  {:>8}\n",
+                r.robot, r.mean_return, r.std_return, r.episodes
+            ));
+        }
+        s.push_str(&format!("{:w$}  {:>12.1}\n", "mean", self.mean_return));
+        s
+    }
+}
