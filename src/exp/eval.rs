@@ -141,7 +141,7 @@ pub fn episode_returns<E: VecEnvApi, P: PolicyApi>(
     obs_norm: &crate::rl::normalizer::ObsNormalizer,
 ) -> Result<Vec<f64>> {
     let n = env.num_envs();
-    env.set_robot_weights(&vec![1.0 / env.num_robots() as f64; env.num_robots()]);
+    env.set_robot_weights(&vec![1.0 / env.num_robots() as f64; env.num_robots()])?;
     let mut ret: Vec<Option<f64>> = vec![None; n];
     // the time limit ends every episode; this only guards a broken env
     for _ in 0..100_000 {

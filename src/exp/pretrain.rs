@@ -173,6 +173,7 @@ pub struct PretrainOptions {
     pub progress: bool,
 }
 
+#[derive(Debug)]
 pub struct PretrainSummary {
     pub run: PathBuf,
     pub config: Config,

@@ -71,7 +71,7 @@ pub trait VecEnvApi {
     /// `act [N, 24]`; the env clips it to the joint range itself.
     fn step(&mut self, act: &[f32]) -> Result<StepOut>;
     /// Reset-time robot probabilities (normalised).
-    fn set_robot_weights(&mut self, w: &[f64]);
+    fn set_robot_weights(&mut self, w: &[f64]) -> Result<()>;
 }
 
 /// PPO loss scalars of one minibatch.

@@ -190,7 +190,8 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
         let (n, std) = (self.cfg.num_envs, self.cfg.action_std);
         let gamma = self.cfg.gamma;
         let act_w = self.buffer.w.act;
-        self.env.set_robot_weights(&self.state.sampler.weights(it));
+        self.env
+            .set_robot_weights(&self.state.sampler.weights(it))?;
 
         // ---- rollout ----
         let mut noise = stream(self.seed, it, ACTION_NOISE);

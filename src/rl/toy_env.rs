@@ -159,9 +159,10 @@ impl VecEnvApi for ToyEnv {
         }
         Ok(out)
     }
-    fn set_robot_weights(&mut self, w: &[f64]) {
-        assert_eq!(w.len(), self.num_robots);
+    fn set_robot_weights(&mut self, w: &[f64]) -> Result<()> {
+        ensure!(w.len() == self.num_robots, "toy env: one weight per robot");
         self.weights = w.to_vec();
+        Ok(())
     }
 }
 
