@@ -7,3 +7,8 @@ pub mod layout;
 pub mod mjcf;
 pub mod morph_cli;
 pub mod morphology;
+pub mod physics;
+pub mod task;
+pub mod terrain;
+pub mod observation;
+pub mod vec_env;
