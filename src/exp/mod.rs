@@ -4,6 +4,7 @@ pub mod bench_train;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
+pub mod demo;
 pub mod eval;
 pub mod metrics;
 pub mod policy_cli;

@@ -1,27 +1,121 @@
-//! `morphadapt pretrain|eval|demo`.
-use anyhow::{bail, Result};
+//! `morphadapt pretrain|eval|demo`: argument types and dispatch only.
+use super::eval::{eval, EvalOptions};
+use super::pretrain::{pretrain, PretrainOptions};
+use crate::device::DeviceArg;
+use crate::rl::physics_env::PhysicsFactory;
+use anyhow::Result;
+use std::path::PathBuf;
 
 #[derive(clap::Args, Debug)]
 pub struct PretrainArgs {
+    /// The TOML config (not needed with --resume: the run's own is used).
+    #[arg(long, required_unless_present = "resume")]
+    pub config: Option<PathBuf>,
+    /// A directory of robot .xml files (or one with an xml/ subdirectory).
+    #[arg(long, required_unless_present = "resume")]
+    pub robots: Option<PathBuf>,
+    /// The run directory.
     #[arg(long)]
-    pub config: std::path::PathBuf,
+    pub out: PathBuf,
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
+    /// Iterations to run (default: ppo.total_env_steps / (num_envs · timesteps)).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Save a checkpoint every K iterations (default: the config's run.checkpoint_every).
+    #[arg(long)]
+    pub checkpoint_every: Option<usize>,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
 }
 
 #[derive(clap::Args, Debug)]
 pub struct EvalArgs {
+    /// A checkpoint file or a run directory (its final checkpoint).
     #[arg(long)]
-    pub checkpoint: std::path::PathBuf,
+    pub checkpoint: PathBuf,
+    /// Robot directories or files (default: the run's own robots).
+    #[arg(long, num_args = 1..)]
+    pub robots: Vec<PathBuf>,
+    /// flat | variable | obstacle (default: the run's own task).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Episodes per robot.
+    #[arg(long, default_value_t = 4)]
+    pub episodes: usize,
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(clap::Args, Debug)]
-pub struct DemoArgs {}
+pub struct DemoArgs {
+    /// Where to put the robots and the run (default: a new temporary directory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
+    /// Override the quick config's iteration count (e.g. 1 for a smoke test).
+    #[arg(long)]
+    pub iterations: Option<usize>,
+}
 
-pub fn run_pretrain(_a: &PretrainArgs) -> Result<()> {
-    bail!("pretrain: not built yet")
+pub fn run_pretrain(a: &PretrainArgs) -> Result<()> {
+    let s = pretrain(
+        &PretrainOptions {
+            config: a.config.clone(),
+            robots: a.robots.clone(),
+            out: a.out.clone(),
+            device: a.device,
+            iterations: a.iterations,
+            seed: a.seed,
+            checkpoint_every: a.checkpoint_every,
+            resume: a.resume,
+            progress: true,
+        },
+        &PhysicsFactory,
+    )?;
+    println!(
+        "trained {} iterations in {:.0} s; final checkpoint {}",
+        s.iterations,
+        s.train_wall_s,
+        s.final_checkpoint.display()
+    );
+    Ok(())
 }
-pub fn run_eval(_a: &EvalArgs) -> Result<()> {
-    bail!("eval: not built yet")
+
+pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    let rep = eval(
+        &EvalOptions {
+            checkpoint: a.checkpoint.clone(),
+            robots: a.robots.clone(),
+            task: a.task.clone(),
+            episodes: a.episodes,
+            device: a.device,
+            seed: a.seed,
+        },
+        &PhysicsFactory,
+    )?;
+    if a.json {
+        println!("{}", serde_json::to_string_pretty(&rep)?);
+    } else {
+        print!("{}", rep.table());
+    }
+    Ok(())
 }
-pub fn run_demo(_a: &DemoArgs) -> Result<()> {
-    bail!("demo: not built yet")
+
+pub fn run_demo(a: &DemoArgs) -> Result<()> {
+    super::demo::demo(&super::demo::DemoOptions {
+        out: a.out.clone(),
+        device: a.device,
+        iterations: a.iterations,
+    })
+    .map(|_| ())
 }

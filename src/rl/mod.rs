@@ -4,6 +4,7 @@ pub mod device_policy;
 pub mod env_api;
 pub mod gae;
 pub mod normalizer;
+pub mod physics_env;
 pub mod ppo;
 pub mod robot_sampler;
 pub mod rollout;

@@ -78,7 +78,13 @@ pub struct PhysicsFactory;
 
 impl EnvFactory for PhysicsFactory {
     type Env = PhysicsEnv;
-    fn make(&self, robots: &[PathBuf], task: &str, num_envs: usize, seed: u64) -> Result<PhysicsEnv> {
+    fn make(
+        &self,
+        robots: &[PathBuf],
+        task: &str,
+        num_envs: usize,
+        seed: u64,
+    ) -> Result<PhysicsEnv> {
         Ok(PhysicsEnv {
             inner: VecEnv::new(robots, TaskKind::parse(task)?, num_envs, seed)?,
         })

@@ -158,29 +158,35 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
         .context("building the rayon pool")?;
     let num_envs = (files.len() * a.envs_per_robot).max(a.threads);
     let p = params(a.substeps, a.iters);
-    let (steps_per_s, total, cpu_s, unstable) = pool.install(|| -> Result<(f64, usize, Option<f64>, u64)> {
-        let mut venv = VecEnv::with_params(&files, a.task, num_envs, 0, p)?;
-        // Envs i take robot i mod M so every robot is stepped.
-        venv.assign_robots_round_robin();
-        let mut rng = ChaCha8Rng::seed_from_u64(1);
-        let mut actions = vec![0.0f32; num_envs * super::layout::ACT_SLOTS];
-        // Warm-up (page-in, first contacts).
-        venv.step(&actions);
-        let c0 = process_cpu_seconds();
-        let t0 = Instant::now();
-        for _ in 0..a.steps {
-            for x in actions.iter_mut() {
-                *x = rng.gen_range(-1.0..=1.0);
-            }
+    let (steps_per_s, total, cpu_s, unstable) =
+        pool.install(|| -> Result<(f64, usize, Option<f64>, u64)> {
+            let mut venv = VecEnv::with_params(&files, a.task, num_envs, 0, p)?;
+            // Envs i take robot i mod M so every robot is stepped.
+            venv.assign_robots_round_robin();
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let mut actions = vec![0.0f32; num_envs * super::layout::ACT_SLOTS];
+            // Warm-up (page-in, first contacts).
             venv.step(&actions);
-        }
-        let dt = t0.elapsed().as_secs_f64();
-        let cpu = match (c0, process_cpu_seconds()) {
-            (Some(a), Some(b)) if b > a => Some(b - a),
-            _ => None,
-        };
-        Ok(((a.steps * num_envs) as f64 / dt, a.steps * num_envs, cpu, venv.unstable_episodes()))
-    })?;
+            let c0 = process_cpu_seconds();
+            let t0 = Instant::now();
+            for _ in 0..a.steps {
+                for x in actions.iter_mut() {
+                    *x = rng.gen_range(-1.0..=1.0);
+                }
+                venv.step(&actions);
+            }
+            let dt = t0.elapsed().as_secs_f64();
+            let cpu = match (c0, process_cpu_seconds()) {
+                (Some(a), Some(b)) if b > a => Some(b - a),
+                _ => None,
+            };
+            Ok((
+                (a.steps * num_envs) as f64 / dt,
+                a.steps * num_envs,
+                cpu,
+                venv.unstable_episodes(),
+            ))
+        })?;
     let per_core = steps_per_s / a.threads as f64;
     if a.json {
         println!(
@@ -210,7 +216,6 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
     }
     Ok(())
 }
-
 
 /// User + system CPU time of this process (all threads), from /proc.
 fn process_cpu_seconds() -> Option<f64> {

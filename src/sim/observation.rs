@@ -31,7 +31,9 @@
 //! slot k % 2.
 use anyhow::{bail, Result};
 
-use super::layout::{ACT_SLOTS, BODY_FEATS, JOINTS_PER_LIMB, JOINT_FEATS, LIMB_FEATS, MAX_LIMBS, OBS_DIM};
+use super::layout::{
+    ACT_SLOTS, BODY_FEATS, JOINTS_PER_LIMB, JOINT_FEATS, LIMB_FEATS, MAX_LIMBS, OBS_DIM,
+};
 use super::morphology::Morphology;
 
 /// Offsets into a token.
@@ -84,7 +86,10 @@ impl ObsLayout {
     pub fn new(m: &Morphology) -> Result<Self> {
         let n = m.bodies.len();
         if n > MAX_LIMBS {
-            bail!("robot file {}: {n} bodies, at most {MAX_LIMBS} (torso included)", m.file);
+            bail!(
+                "robot file {}: {n} bodies, at most {MAX_LIMBS} (torso included)",
+                m.file
+            );
         }
         let mut statics = vec![0.0f32; OBS_DIM];
         let mut obs_padding_mask = [1.0f32; MAX_LIMBS];
@@ -123,7 +128,9 @@ impl ObsLayout {
             for j in &body.joints {
                 let s = match slot_letter(&j.name) {
                     Some(s) if !slots[s] => s,
-                    _ => (0..JOINTS_PER_LIMB).find(|&s| !slots[s]).expect("≤ 2 joints"),
+                    _ => (0..JOINTS_PER_LIMB)
+                        .find(|&s| !slots[s])
+                        .expect("≤ 2 joints"),
                 };
                 slots[s] = true;
                 chosen.push(s);
@@ -138,7 +145,11 @@ impl ObsLayout {
                     bail!("robot file {}: joint `{}` has no motor", m.file, j.name);
                 };
                 if ai >= m.dof {
-                    bail!("robot file {}: joint `{}`: motor index {ai} out of range", m.file, j.name);
+                    bail!(
+                        "robot file {}: joint `{}`: motor index {ai} out of range",
+                        m.file,
+                        j.name
+                    );
                 }
                 let slot = b * JOINTS_PER_LIMB + s;
                 actuator_slot[ai] = slot;
@@ -175,7 +186,13 @@ pub struct BodyState {
 
 /// Write one robot's observation row (`OBS_DIM` floats): the statics, then
 /// the dynamic body features and joint angles / velocities (actuator order).
-pub fn write_obs(layout: &ObsLayout, bodies: &[BodyState], qpos: &[f32], qvel: &[f32], out: &mut [f32]) {
+pub fn write_obs(
+    layout: &ObsLayout,
+    bodies: &[BodyState],
+    qpos: &[f32],
+    qvel: &[f32],
+    out: &mut [f32],
+) {
     debug_assert_eq!(out.len(), OBS_DIM);
     out.copy_from_slice(&layout.statics);
     let torso_x = bodies[0].pos[0];

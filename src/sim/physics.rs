@@ -211,11 +211,15 @@ impl RobotTemplate {
 
         let mut actuators = Vec::new();
         for (name, joint_index, gear) in actuator_meta {
-            let ji = joint_index
-                .with_context(|| format!("{}: actuator `{name}` drives no joint", path.display()))?;
+            let ji = joint_index.with_context(|| {
+                format!("{}: actuator `{name}` drives no joint", path.display())
+            })?;
             let (jname, l1, l2, axis) = joint_meta[ji].clone();
             let jh = handles.joints[ji].joint.with_context(|| {
-                format!("{}: joint of actuator `{name}` not in the multibody", path.display())
+                format!(
+                    "{}: joint of actuator `{name}` not in the multibody",
+                    path.display()
+                )
             })?;
             let (mb, link_id) = world
                 .multibody_joints
@@ -277,7 +281,8 @@ impl PhysicsHooks for RobotHooks<'_> {
         self.mjcf.modify_solver_contacts(ctx);
         if let Some(f) = self.self_friction {
             let dynamic = |h: Option<RigidBodyHandle>| {
-                h.and_then(|h| ctx.bodies.get(h)).is_some_and(|b| b.is_dynamic())
+                h.and_then(|h| ctx.bodies.get(h))
+                    .is_some_and(|b| b.is_dynamic())
             };
             if dynamic(ctx.rigid_body1) && dynamic(ctx.rigid_body2) {
                 if let Some(m) = ctx.rigid_mut() {
@@ -325,10 +330,10 @@ impl Sim {
 
     /// Add a static collider (attached to the world's fixed body).
     pub fn add_static(&mut self, c: Collider) -> ColliderHandle {
-        let h = self
-            .world
-            .colliders
-            .insert_with_parent(c, self.static_body, &mut self.world.bodies);
+        let h =
+            self.world
+                .colliders
+                .insert_with_parent(c, self.static_body, &mut self.world.bodies);
         self.statics.push(h);
         h
     }
@@ -388,7 +393,10 @@ impl Sim {
     pub fn joint_state(&self, a: &ActuatedJoint) -> (f32, f32) {
         match self.world.multibody_joints.get(a.joint) {
             Some((mb, link_id)) => {
-                let q = mb.link(link_id).map(|l| l.joint().coords()[3]).unwrap_or(0.0);
+                let q = mb
+                    .link(link_id)
+                    .map(|l| l.joint().coords()[3])
+                    .unwrap_or(0.0);
                 let v = mb.generalized_velocity()[a.dof];
                 (q, v)
             }
@@ -419,7 +427,10 @@ impl Sim {
         }
         for (i, a) in template.actuators.iter().enumerate() {
             if let Some((mb, link_id)) = w.multibody_joints.get_mut(a.joint) {
-                let cur = mb.link(link_id).map(|l| l.joint().coords()[3]).unwrap_or(0.0);
+                let cur = mb
+                    .link(link_id)
+                    .map(|l| l.joint().coords()[3])
+                    .unwrap_or(0.0);
                 let target = qpos.get(i).copied().unwrap_or(0.0);
                 if let Some(l) = mb.link_mut(link_id) {
                     l.joint.apply_displacement(&[target - cur]);

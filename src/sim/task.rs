@@ -98,7 +98,12 @@ pub struct Env {
 
 impl Env {
     /// A new environment, already reset with `rng`.
-    pub fn new(t: &RobotTemplate, task: TaskKind, params: PhysicsParams, rng: &mut ChaCha8Rng) -> Self {
+    pub fn new(
+        t: &RobotTemplate,
+        task: TaskKind,
+        params: PhysicsParams,
+        rng: &mut ChaCha8Rng,
+    ) -> Self {
         let sim = Sim::new(t, params);
         let init_height = t.world.bodies[t.torso()].translation().z;
         let mut env = Self {
@@ -205,7 +210,11 @@ impl Env {
     /// and scaled by the gears here).
     pub fn step(&mut self, t: &RobotTemplate, action: &[f32]) -> StepResult {
         for ((tq, a), act) in self.torques.iter_mut().zip(&t.actuators).zip(action) {
-            let u = if act.is_finite() { act.clamp(-1.0, 1.0) } else { 0.0 };
+            let u = if act.is_finite() {
+                act.clamp(-1.0, 1.0)
+            } else {
+                0.0
+            };
             *tq = a.gear * u;
         }
         self.sim.step(t, &self.torques);

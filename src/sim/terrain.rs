@@ -195,8 +195,7 @@ pub fn arena_boxes<R: Rng>(rng: &mut R) -> Vec<ArenaBox> {
             hx: sx / 2.0,
             hy: sy / 2.0,
         };
-        let clear_of_start =
-            (b.cx.abs() - b.hx) > START_CLEAR || (b.cy.abs() - b.hy) > START_CLEAR;
+        let clear_of_start = (b.cx.abs() - b.hx) > START_CLEAR || (b.cy.abs() - b.hy) > START_CLEAR;
         let overlaps = boxes
             .iter()
             .any(|o| (o.cx - b.cx).abs() < o.hx + b.hx && (o.cy - b.cy).abs() < o.hy + b.hy);
@@ -210,12 +209,7 @@ pub fn arena_boxes<R: Rng>(rng: &mut R) -> Vec<ArenaBox> {
 /// The arena's heights for the observation: 0 on the floor, BOX_HEIGHT on
 /// boxes and walls (the grid's border row/column).
 pub fn arena_grid(boxes: &[ArenaBox]) -> HeightGrid {
-    let mut g = HeightGrid::flat(
-        -ARENA_BEHIND,
-        -ARENA_WIDTH / 2.0,
-        ARENA_LENGTH,
-        ARENA_WIDTH,
-    );
+    let mut g = HeightGrid::flat(-ARENA_BEHIND, -ARENA_WIDTH / 2.0, ARENA_LENGTH, ARENA_WIDTH);
     let ny = g.ny;
     for b in boxes {
         let ix0 = (((b.cx - b.hx) - g.x0) / CELL).round().max(0.0) as usize;
@@ -245,9 +239,11 @@ pub fn arena_colliders(boxes: &[ArenaBox], friction: f32) -> Vec<Collider> {
     let (cx, hx, hy) = (0.5 * (x0 + x1), 0.5 * ARENA_LENGTH, 0.5 * ARENA_WIDTH);
     let hz = 0.5 * BOX_HEIGHT;
     let t = 0.25;
-    let mut out = vec![ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
-        .friction(friction)
-        .build()];
+    let mut out = vec![
+        ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
+            .friction(friction)
+            .build(),
+    ];
     let walls = [
         (cx, hy + t, hx + 2.0 * t, t),
         (cx, -hy - t, hx + 2.0 * t, t),
@@ -308,7 +304,14 @@ pub fn hfield_offsets() -> Vec<(f32, f32)> {
 
 /// Heights at the offsets, rotated by the torso's heading `yaw`, minus the
 /// height of the torso's own cell.
-pub fn hfield_obs(g: &HeightGrid, offsets: &[(f32, f32)], x: f32, y: f32, yaw: f32, out: &mut [f32]) {
+pub fn hfield_obs(
+    g: &HeightGrid,
+    offsets: &[(f32, f32)],
+    x: f32,
+    y: f32,
+    yaw: f32,
+    out: &mut [f32],
+) {
     let (s, c) = yaw.sin_cos();
     let h0 = g.height_at(x, y);
     for (o, &(dx, dy)) in out.iter_mut().zip(offsets) {

@@ -60,7 +60,10 @@ impl Robot {
         }
         for (a, b) in template.body_names.iter().zip(&morph.bodies) {
             if a != &b.name {
-                bail!("robot file {file}: body order differs (`{a}` vs `{}`)", b.name);
+                bail!(
+                    "robot file {file}: body order differs (`{a}` vs `{}`)",
+                    b.name
+                );
             }
         }
         if template.actuators.len() != morph.dof {
@@ -76,7 +79,11 @@ impl Robot {
                 .find(|(_, j)| j.actuator == Some(i))
                 .with_context(|| format!("robot file {file}: motor {i} has no joint"))?;
             if j.name != a.name || b != a.body_index {
-                bail!("robot file {file}: motor {i} drives `{}` in rapier, `{}` in MuJoCo's compile", a.name, j.name);
+                bail!(
+                    "robot file {file}: motor {i} drives `{}` in rapier, `{}` in MuJoCo's compile",
+                    a.name,
+                    j.name
+                );
             }
         }
         Ok(Self {
@@ -204,7 +211,12 @@ pub struct VecEnv {
 
 impl VecEnv {
     /// Load `robot_files` and build `num_envs` environments.
-    pub fn new(robot_files: &[PathBuf], task: TaskKind, num_envs: usize, seed: u64) -> Result<Self> {
+    pub fn new(
+        robot_files: &[PathBuf],
+        task: TaskKind,
+        num_envs: usize,
+        seed: u64,
+    ) -> Result<Self> {
         Self::with_params(robot_files, task, num_envs, seed, PhysicsParams::default())
     }
 
@@ -321,9 +333,14 @@ impl VecEnv {
     /// Resets draw robot r with probability weights[r] / Σ weights.
     pub fn set_robot_weights(&mut self, weights: &[f64]) -> Result<()> {
         if weights.len() != self.robots.len() {
-            bail!("set_robot_weights: {} weights for {} robots", weights.len(), self.robots.len());
+            bail!(
+                "set_robot_weights: {} weights for {} robots",
+                weights.len(),
+                self.robots.len()
+            );
         }
-        if weights.iter().any(|w| !w.is_finite() || *w < 0.0) || weights.iter().sum::<f64>() <= 0.0 {
+        if weights.iter().any(|w| !w.is_finite() || *w < 0.0) || weights.iter().sum::<f64>() <= 0.0
+        {
             bail!("set_robot_weights: weights must be finite, ≥ 0 and not all 0");
         }
         self.weights = weights.to_vec();
@@ -425,7 +442,11 @@ impl VecEnv {
     /// Step every env with `actions` [N, ACT_SLOTS] (padding slots ignored).
     pub fn step(&mut self, actions: &[f32]) -> &StepOutput {
         let n = self.slots.len();
-        assert_eq!(actions.len(), n * ACT_SLOTS, "actions must be [num_envs, {ACT_SLOTS}]");
+        assert_eq!(
+            actions.len(),
+            n * ACT_SLOTS,
+            "actions must be [num_envs, {ACT_SLOTS}]"
+        );
         let h = self.hfield_dim;
         let robots = &self.robots;
         let offsets = &self.hfield_offsets;
@@ -446,7 +467,25 @@ impl VecEnv {
             .zip(out.terminated.iter_mut())
             .zip(out.truncated.iter_mut())
             .map(
-                |((((((((((obs, obs_mask), act_mask), hfield), final_obs), final_obs_mask), final_act_mask), final_hfield), reward), terminated), truncated)| Rows {
+                |(
+                    (
+                        (
+                            (
+                                (
+                                    (
+                                        ((((obs, obs_mask), act_mask), hfield), final_obs),
+                                        final_obs_mask,
+                                    ),
+                                    final_act_mask,
+                                ),
+                                final_hfield,
+                            ),
+                            reward,
+                        ),
+                        terminated,
+                    ),
+                    truncated,
+                )| Rows {
                     obs,
                     obs_mask,
                     act_mask,
@@ -479,10 +518,20 @@ impl VecEnv {
                 if r.unstable {
                     rw.final_obs.fill(0.0);
                     rw.final_hfield.fill(0.0);
-                    rw.final_obs_mask.copy_from_slice(&robot.layout.obs_padding_mask);
-                    rw.final_act_mask.copy_from_slice(&robot.layout.act_padding_mask);
+                    rw.final_obs_mask
+                        .copy_from_slice(&robot.layout.obs_padding_mask);
+                    rw.final_act_mask
+                        .copy_from_slice(&robot.layout.act_padding_mask);
                 } else {
-                    Self::write_rows(s, robot, offsets, rw.obs, rw.obs_mask, rw.act_mask, rw.hfield);
+                    Self::write_rows(
+                        s,
+                        robot,
+                        offsets,
+                        rw.obs,
+                        rw.obs_mask,
+                        rw.act_mask,
+                        rw.hfield,
+                    );
                 }
                 if !(r.terminated || r.truncated) {
                     return None;
@@ -515,7 +564,15 @@ impl VecEnv {
                 s.robot = next;
                 let robot = &robots[next];
                 Self::reset_slot(s, robot, changed);
-                Self::write_rows(s, robot, offsets, rw.obs, rw.obs_mask, rw.act_mask, rw.hfield);
+                Self::write_rows(
+                    s,
+                    robot,
+                    offsets,
+                    rw.obs,
+                    rw.obs_mask,
+                    rw.act_mask,
+                    rw.hfield,
+                );
                 Some(info)
             })
             .collect();

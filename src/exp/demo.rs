@@ -1,0 +1,174 @@
+//! `morphadapt demo`: the main job end to end with nothing but the binary —
+//! generate a few training robots with the built-in UNIMAL generator, train
+//! the quick config (embedded), and print the evaluation of the untrained
+//! and the trained policy.
+
+use super::config::Config;
+use super::eval::{eval, EvalOptions, EvalReport};
+use super::pretrain::{pretrain, PretrainOptions};
+use crate::device::DeviceArg;
+use crate::rl::physics_env::PhysicsFactory;
+use anyhow::{Context, Result};
+use std::path::PathBuf;
+
+/// configs/quick/flat.toml, built into the binary.
+pub const QUICK_FLAT: &str = include_str!("../../configs/quick/flat.toml");
+/// Robots the demo generates (with this generator seed).
+pub const DEMO_ROBOT_SEED: u64 = 7;
+/// Evaluation episodes per robot.
+pub const DEMO_EPISODES: usize = 4;
+
+/// Random designs are not all viable (many fall over at rest); the demo
+/// trains on ones that stand this long with zero torques.
+pub const STAND_STEPS: usize = 1000;
+/// How many generated designs the demo tries at most.
+pub const MAX_CANDIDATES: usize = 200;
+
+/// Whether the robot in `xml` stands `STAND_STEPS` steps with zero torques.
+pub fn stands(xml: &std::path::Path) -> Result<bool> {
+    use crate::exp::pretrain::EnvFactory;
+    use crate::rl::env_api::VecEnvApi;
+    let mut env = PhysicsFactory.make(&[xml.to_path_buf()], "flat", 1, 0)?;
+    let zero = vec![0.0; crate::sim::layout::ACT_SLOTS];
+    for _ in 0..STAND_STEPS {
+        let o = env.step(&zero)?;
+        if o.terminated[0] {
+            return Ok(false);
+        }
+        if o.truncated[0] {
+            break;
+        }
+    }
+    Ok(true)
+}
+
+/// Writes the first `n` standing generated robots to DIR/robots; returns
+/// their files and how many designs were tried.
+pub fn standing_robots(n: usize, dir: &std::path::Path) -> Result<(Vec<PathBuf>, usize)> {
+    use crate::sim::generate;
+    let cand_dir = dir.join("candidates");
+    let mut keep = Vec::new();
+    let mut tried = 0;
+    // robot i is the same whatever the count (one stream per robot), so a
+    // second, larger batch only adds designs
+    'batches: for count in [60, MAX_CANDIDATES] {
+        for g in generate::random_robots(count, DEMO_ROBOT_SEED)?
+            .into_iter()
+            .skip(tried)
+        {
+            tried += 1;
+            let f = generate::write_all(std::slice::from_ref(&g), &cand_dir)?;
+            if stands(&f[0])? {
+                keep.push(g);
+                if keep.len() == n {
+                    break 'batches;
+                }
+            }
+        }
+    }
+    anyhow::ensure!(
+        keep.len() == n,
+        "only {} of {tried} generated robots stand; the demo needs {n}",
+        keep.len()
+    );
+    std::fs::remove_dir_all(&cand_dir).ok();
+    Ok((generate::write_all(&keep, &dir.join("robots"))?, tried))
+}
+
+pub struct DemoOptions {
+    pub out: Option<PathBuf>,
+    pub device: DeviceArg,
+    pub iterations: Option<usize>,
+}
+
+pub struct DemoResult {
+    pub untrained: EvalReport,
+    pub trained: EvalReport,
+    pub train_wall_s: f64,
+    pub dir: PathBuf,
+}
+
+pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
+    let cfg = Config::parse(QUICK_FLAT, "configs/quick/flat.toml (embedded)")?;
+    let dir = match &o.out {
+        Some(d) => d.clone(),
+        None => std::env::temp_dir().join(format!(
+            "morphadapt-demo-{}-{}",
+            std::process::id(),
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs())
+        )),
+    };
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let robots = dir.join("robots");
+    let n = cfg.env.num_robots.max(1);
+    let (written, tried) = standing_robots(n, &dir)?;
+    println!(
+        "demo: generated {tried} UNIMAL robots (seed {DEMO_ROBOT_SEED}), kept the first {} that stand \
+         {STAND_STEPS} steps with zero torques: {}",
+        written.len(),
+        robots.display()
+    );
+    let cfg_path = dir.join("quick-flat.toml");
+    crate::util::atomic::write_atomic(&cfg_path, QUICK_FLAT.as_bytes())?;
+    let run = dir.join("run");
+    println!(
+        "demo: training configs/quick/flat.toml ({} iterations of {} envs × {} steps) into {}",
+        o.iterations.unwrap_or(cfg.iterations()),
+        cfg.ppo.num_envs,
+        cfg.ppo.timesteps,
+        run.display()
+    );
+    let s = pretrain(
+        &PretrainOptions {
+            config: Some(cfg_path),
+            robots: Some(robots),
+            out: run.clone(),
+            device: o.device,
+            iterations: o.iterations,
+            seed: None,
+            checkpoint_every: None,
+            resume: false,
+            progress: true,
+        },
+        &PhysicsFactory,
+    )?;
+    let ev = |ck: PathBuf| {
+        eval(
+            &EvalOptions {
+                checkpoint: ck,
+                robots: vec![],
+                task: None,
+                episodes: DEMO_EPISODES,
+                device: o.device,
+                seed: 1,
+            },
+            &PhysicsFactory,
+        )
+    };
+    let untrained = ev(s.init_checkpoint.clone())?;
+    let trained = ev(s.final_checkpoint.clone())?;
+    println!(
+        "\nuntrained policy (init checkpoint), {DEMO_EPISODES} episodes per robot, mean action:"
+    );
+    print!("{}", untrained.table());
+    println!(
+        "\ntrained policy ({} iterations, {:.0} s of training):",
+        s.iterations, s.train_wall_s
+    );
+    print!("{}", trained.table());
+    println!(
+        "\nmean return {:.1} → {:.1} (Δ {:+.1}); run in {}",
+        untrained.mean_return,
+        trained.mean_return,
+        trained.mean_return - untrained.mean_return,
+        run.display()
+    );
+    Ok(DemoResult {
+        untrained,
+        trained,
+        train_wall_s: s.train_wall_s,
+        dir,
+    })
+}
