@@ -194,6 +194,7 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
             .set_robot_weights(&self.state.sampler.weights(it))?;
 
         // ---- rollout ----
+        let t_start = std::time::Instant::now();
         let mut noise = stream(self.seed, it, ACTION_NOISE);
         let mut episodes: Vec<Episode> = Vec::new();
         self.buffer.clear();
@@ -245,6 +246,7 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
             }
             episodes.extend(out.episodes);
         }
+        let rollout_s = t_start.elapsed().as_secs_f64();
         let next = self.current_obs();
         let (_, next_val) = self.policy.act(&next)?;
         self.buffer.finish(&next_val, gamma, self.cfg.gae_lambda);
@@ -277,6 +279,13 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
             }
         }
 
+        log::info!(
+            "iteration {}: rollout {:.2} s, update {:.2} s ({} Adam steps)",
+            it + 1,
+            rollout_s,
+            t_start.elapsed().as_secs_f64() - rollout_s,
+            updates
+        );
         self.state.iteration += 1;
         let k = evaluated.max(1) as f64;
         let n_ep = episodes.len();

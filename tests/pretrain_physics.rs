@@ -1,0 +1,97 @@
+//! pretrain and eval on the real physics VecEnv with generated robots: a
+//! tiny 2-iteration run writes its rows and checkpoints, runs again to the
+//! same rows (determinism: same config, seed, device and threads), and
+//! eval's JSON has one entry per robot.
+
+use morphadapt::device::DeviceArg;
+use morphadapt::exp::eval::{eval, EvalOptions};
+use morphadapt::exp::metrics::read_rows;
+use morphadapt::exp::pretrain::{pretrain, PretrainOptions, RunLayout};
+use morphadapt::rl::physics_env::PhysicsFactory;
+use std::path::{Path, PathBuf};
+
+const CFG: &str = r#"
+seed = 2
+[env]
+task = "flat"
+num_robots = 2
+[model]
+d_model = 8
+layers = 1
+heads = 2
+ff = 16
+[ppo]
+num_envs = 3
+timesteps = 24
+total_env_steps = 144
+epochs = 2
+minibatch = 36
+lr = 1e-3
+[run]
+checkpoint_every = 1
+"#;
+
+fn setup() -> PathBuf {
+    let d = std::env::temp_dir().join(format!("morphadapt-ptphys-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    morphadapt::sim::generate::write_random(2, 7, &d.join("robots")).unwrap();
+    std::fs::write(d.join("cfg.toml"), CFG).unwrap();
+    d
+}
+
+fn run(d: &Path, out: &str) -> Vec<morphadapt::exp::metrics::MetricsRow> {
+    pretrain(
+        &PretrainOptions {
+            config: Some(d.join("cfg.toml")),
+            robots: Some(d.join("robots")),
+            out: d.join(out),
+            device: DeviceArg::Cpu,
+            iterations: None,
+            seed: None,
+            checkpoint_every: None,
+            resume: false,
+            progress: false,
+        },
+        &PhysicsFactory,
+    )
+    .unwrap();
+    read_rows(&d.join(out).join("metrics.jsonl")).unwrap()
+}
+
+#[test]
+fn tiny_physics_run_is_deterministic_and_evaluates() {
+    let d = setup();
+    let a = run(&d, "a");
+    assert_eq!(a.len(), 2);
+    assert_eq!(a[1].env_steps, 144);
+    assert!(a
+        .iter()
+        .all(|r| r.pi_loss.is_finite() && r.val_loss.is_finite()));
+    let l = RunLayout::new(&d.join("a"));
+    assert!(l.init().exists() && l.iter(1).exists() && l.final_().exists());
+    let b = run(&d, "b");
+    let strip = |v: &[morphadapt::exp::metrics::MetricsRow]| -> Vec<_> {
+        v.iter().map(|r| r.without_timing()).collect()
+    };
+    assert_eq!(strip(&a), strip(&b), "same seed, different rows");
+
+    let rep = eval(
+        &EvalOptions {
+            checkpoint: d.join("a"),
+            robots: vec![],
+            task: None,
+            episodes: 2,
+            device: DeviceArg::Cpu,
+            seed: 0,
+        },
+        &PhysicsFactory,
+    )
+    .unwrap();
+    let v = serde_json::to_value(&rep).unwrap();
+    let robots = v["robots"].as_array().unwrap();
+    assert_eq!(robots.len(), 2);
+    assert_eq!(robots[0]["robot"], "gen-s7-0000");
+    assert_eq!(robots[0]["episodes"], 2);
+    assert!(v["mean_return"].as_f64().unwrap().is_finite());
+    std::fs::remove_dir_all(&d).ok();
+}
