@@ -67,10 +67,10 @@ pub fn eval<F: EnvFactory>(o: &EvalOptions, factory: &F) -> Result<EvalReport> {
             let b = crate::reference::CpuBackend::new();
             eval_on(&b, &path, o, factory)
         }
-        crate::device::Resolved::Wgpu(a) => bail!(
-            "eval on adapter {:?}: the GPU backend is not wired into eval in this build; use --device cpu",
-            a.get_info().name
-        ),
+        crate::device::Resolved::Wgpu(a) => {
+            let b = crate::kernels::GpuBackend::new(a)?;
+            eval_on(&b, &path, o, factory)
+        }
     }
 }
 

@@ -278,10 +278,10 @@ pub fn pretrain<F: EnvFactory>(o: &PretrainOptions, factory: &F) -> Result<Pretr
             let b = crate::reference::CpuBackend::new();
             train(&b, p, &layout, factory, o.progress)
         }
-        crate::device::Resolved::Wgpu(a) => bail!(
-            "pretrain on adapter {:?}: the GPU backend is not wired into pretrain in this build; use --device cpu",
-            a.get_info().name
-        ),
+        crate::device::Resolved::Wgpu(a) => {
+            let b = crate::kernels::GpuBackend::new(a)?;
+            train(&b, p, &layout, factory, o.progress)
+        }
     }
 }
 
