@@ -18,9 +18,17 @@ fn demo_runs_end_to_end() {
     assert_eq!(robots, 3);
     for rep in [&r.untrained, &r.trained] {
         assert_eq!(rep.robots.len(), 3);
-        assert!(rep.robots.iter().all(|x| x.episodes == 4 && x.mean_return.is_finite()));
+        assert!(rep
+            .robots
+            .iter()
+            .all(|x| x.episodes == 4 && x.mean_return.is_finite()));
     }
     assert!(d.join("run/checkpoints/final.safetensors").exists());
-    assert_eq!(morphadapt::exp::metrics::read_rows(&d.join("run/metrics.jsonl")).unwrap().len(), 1);
+    assert_eq!(
+        morphadapt::exp::metrics::read_rows(&d.join("run/metrics.jsonl"))
+            .unwrap()
+            .len(),
+        1
+    );
     std::fs::remove_dir_all(&d).ok();
 }

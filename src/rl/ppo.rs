@@ -316,6 +316,111 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
 mod tests {
     use super::*;
 
+    use crate::exp::config::{tests_support::TINY, Config};
+    use crate::rl::env_api::{StepOut, VecEnvApi};
+    use crate::rl::rollout::Samples;
+
+    /// Env 0 is cut by the time limit at every step, env 1 fails at every
+    /// step; the reward is always 1.
+    struct EndsEveryStep;
+    fn obs(n: usize) -> ObsBatch {
+        ObsBatch {
+            n,
+            obs: vec![0.5; n * 624],
+            obs_mask: vec![0.0; n * 12],
+            act_mask: vec![0.0; n * 24],
+            hfield: vec![],
+        }
+    }
+    impl VecEnvApi for EndsEveryStep {
+        fn num_envs(&self) -> usize {
+            2
+        }
+        fn num_robots(&self) -> usize {
+            1
+        }
+        fn observe(&self) -> ObsBatch {
+            obs(2)
+        }
+        fn step(&mut self, _act: &[f32]) -> Result<StepOut> {
+            Ok(StepOut {
+                reward: vec![1.0, 1.0],
+                terminated: vec![false, true],
+                truncated: vec![true, false],
+                final_envs: vec![0],
+                final_obs: obs(1),
+                episodes: vec![],
+            })
+        }
+        fn set_robot_weights(&mut self, _w: &[f64]) -> Result<()> {
+            Ok(())
+        }
+    }
+    /// V = 2 everywhere; the update does nothing.
+    struct ConstValue;
+    impl PolicyApi for ConstValue {
+        fn act(&mut self, o: &ObsBatch) -> Result<(Vec<f32>, Vec<f32>)> {
+            Ok((vec![0.0; o.n * 24], vec![2.0; o.n]))
+        }
+        fn compute_gradients(&mut self, _mb: &Samples, _c: &StepConfig) -> Result<LossScalars> {
+            Ok(LossScalars::default())
+        }
+        fn apply_gradients(&mut self, _c: &StepConfig) -> Result<f64> {
+            Ok(0.0)
+        }
+    }
+
+    #[test]
+    fn truncation_bootstraps_and_termination_does_not() {
+        let mut cfg = Config::parse(TINY, "tiny").unwrap().ppo;
+        cfg.normalize_reward = false;
+        let state = PpoState::new(&cfg, 624, 1);
+        let mut ppo = Ppo::new(cfg.clone(), 1, 2, EndsEveryStep, ConstValue, state).unwrap();
+        let s = ppo.iteration().unwrap();
+        assert_eq!(s.updates, cfg.epochs * (16 / cfg.minibatch));
+        let g = cfg.gamma as f32;
+        for t in 0..cfg.timesteps {
+            assert!((ppo.buffer.rew[t * 2] - (1.0 + g * 2.0)).abs() < 1e-6);
+            assert_eq!(ppo.buffer.rew[t * 2 + 1], 1.0);
+            assert!(ppo.buffer.done[t * 2] && ppo.buffer.done[t * 2 + 1]);
+            // every step is its own episode: ret = rew
+            assert!((ppo.buffer.ret[t * 2] - (1.0 + g * 2.0)).abs() < 1e-6);
+            assert_eq!(ppo.buffer.ret[t * 2 + 1], 1.0);
+        }
+    }
+
+    /// A policy whose every minibatch reports a large KL.
+    struct Drifting(usize);
+    impl PolicyApi for Drifting {
+        fn act(&mut self, o: &ObsBatch) -> Result<(Vec<f32>, Vec<f32>)> {
+            ConstValue.act(o)
+        }
+        fn compute_gradients(&mut self, _mb: &Samples, _c: &StepConfig) -> Result<LossScalars> {
+            self.0 += 1;
+            Ok(LossScalars {
+                approx_kl: if self.0 >= 2 { 0.5 } else { 0.0 },
+                ..Default::default()
+            })
+        }
+        fn apply_gradients(&mut self, _c: &StepConfig) -> Result<f64> {
+            Ok(1.0)
+        }
+    }
+
+    #[test]
+    fn kl_above_target_stops_the_update_before_its_step() {
+        let cfg = Config::parse(TINY, "tiny").unwrap().ppo; // target_kl 0.2
+        let state = PpoState::new(&cfg, 624, 1);
+        let mut ppo = Ppo::new(cfg, 1, 2, EndsEveryStep, Drifting(0), state).unwrap();
+        let s = ppo.iteration().unwrap();
+        assert_eq!(
+            s.updates, 1,
+            "the second minibatch's KL 0.5 > 0.2 must stop the update"
+        );
+        assert_eq!(ppo.policy.0, 2);
+        assert!((s.approx_kl - 0.25).abs() < 1e-12);
+    }
+
     #[test]
     fn logp_skips_padded_slots() {
         let mu = [0.0f32, 1.0, 5.0];
