@@ -79,6 +79,11 @@ fn assert_close_f32(name: &str, got: &[f32], want: &[f64], tol: f64) {
 
 // ---------------------------------------------------------------- GEMM
 
+/// Tolerance (relative to max(1, |want|)) of an f32 product with depth k.
+fn f32_tol(k: usize) -> f64 {
+    1e-7 * k.max(10) as f64
+}
+
 fn naive_gemm(ta: bool, tb: bool, m: usize, n: usize, k: usize, a: &[f64], b: &[f64]) -> Vec<f64> {
     let mut c = vec![0.0; m * n];
     for i in 0..m {
@@ -106,6 +111,9 @@ fn gemm_matches_naive_every_layout_and_awkward_shape() {
         (1000, 19, 3),
         (37, 130, 128),
         (5, 1024, 128),
+        (15, 33, 300),
+        (61, 97, 513),
+        (14, 32, 1),
     ] {
         for ta in [false, true] {
             for tb in [false, true] {
@@ -124,18 +132,23 @@ fn gemm_matches_naive_every_layout_and_awkward_shape() {
                 let bf: Vec<f32> = b.iter().map(|&v| v as f32).collect();
                 let mut cf: Vec<f32> = c0.iter().map(|&v| v as f32).collect();
                 gemm::gemm(ta, tb, m, n, k, 0.5f32, &af, &bf, 2.0f32, &mut cf);
-                // f32 accumulation over k terms of size ≤ 1: error ≲ k·2⁻²⁴.
+                // f32 sums of k products in [-1, 1]: rounding error ≲ k·2⁻²⁴ ≈ k·6e-8.
                 assert_close_f32(
                     &format!("gemm f32 {m}x{n}x{k} ta={ta} tb={tb}"),
                     &cf,
                     &want,
-                    1e-5,
+                    f32_tol(k),
                 );
                 // beta = 0 ignores whatever C held (NaN included).
                 let mut cn = vec![f32::NAN; m * n];
                 gemm::gemm(ta, tb, m, n, k, 1.0f32, &af, &bf, 0.0f32, &mut cn);
                 let plain = naive_gemm(ta, tb, m, n, k, &a, &b);
-                assert_close_f32(&format!("gemm f32 beta=0 {m}x{n}x{k}"), &cn, &plain, 1e-5);
+                assert_close_f32(
+                    &format!("gemm f32 beta=0 {m}x{n}x{k}"),
+                    &cn,
+                    &plain,
+                    f32_tol(k),
+                );
             }
         }
     }
@@ -1066,7 +1079,8 @@ fn battery() -> Vec<Vec<f32>> {
     let dy = up(&be, &randn(&mut r, n * ff), &[b, s, ff]);
     let lg = be.linear_backward(&x, &w, Some(&y), &dy, true, true, true, true);
     let gam = up(&be, &randn(&mut r, d), &[d]);
-    let (ln, saved) = be.layernorm(&x, &gam, &bias.clone_prefix(d));
+    let beta = up(&be, &randn(&mut r, d), &[d]);
+    let (ln, saved) = be.layernorm(&x, &gam, &beta);
     let dx = up(&be, &randn(&mut r, n * d), &[b, s, d]);
     let lng = be.layernorm_backward(&x, &gam, &saved, &dx, true);
     let qkv = up(&be, &randn(&mut r, n * 3 * d), &[b, s, 3 * d]);
@@ -1103,15 +1117,6 @@ fn battery() -> Vec<Vec<f32>> {
     ]
 }
 
-trait ClonePrefix {
-    fn clone_prefix(&self, k: usize) -> CpuTensor;
-}
-impl ClonePrefix for CpuTensor {
-    fn clone_prefix(&self, k: usize) -> CpuTensor {
-        CpuTensor::new(self.data[..k].to_vec(), &[k])
-    }
-}
-
 #[test]
 fn results_are_bit_identical_across_rayon_thread_counts() {
     let runs: Vec<Vec<Vec<f32>>> = [1usize, 2, 3]
@@ -1135,4 +1140,158 @@ fn results_are_bit_identical_across_rayon_thread_counts() {
             );
         }
     }
+}
+
+#[test]
+fn gemm_bias_relu_f32_matches_naive() {
+    let mut r = rng(15);
+    // Shapes that take the AVX-512 path where the CPU has it (m ≥ 14, n ≥ 32),
+    // with K past one 256-deep block so the epilogue must run exactly once.
+    for &(m, n, k) in &[
+        (14usize, 32usize, 1usize),
+        (29, 70, 300),
+        (100, 33, 600),
+        (7, 40, 9),
+    ] {
+        let a = randn(&mut r, m * k);
+        let b = randn(&mut r, n * k);
+        let bias = randn(&mut r, n);
+        for relu in [false, true] {
+            let want: Vec<f64> = naive_gemm(false, true, m, n, k, &a, &b)
+                .chunks(n)
+                .flat_map(|row| {
+                    row.iter()
+                        .zip(&bias)
+                        .map(|(v, bb)| if relu { (v + bb).max(0.0) } else { v + bb })
+                        .collect::<Vec<_>>()
+                })
+                .collect();
+            let mut c = vec![f32::NAN; m * n];
+            gemm::gemm_bias_relu(
+                false,
+                true,
+                m,
+                n,
+                k,
+                1.0f32,
+                &f32v(&a),
+                &f32v(&b),
+                0.0,
+                &mut c,
+                Some(&f32v(&bias)),
+                relu,
+            );
+            assert_close_f32(
+                &format!("gemm_bias_relu {m}x{n}x{k} relu={relu}"),
+                &c,
+                &want,
+                f32_tol(k),
+            );
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn avx512_sgemm_every_layout_matches_naive() {
+    // `gemm` routes some layouts elsewhere; this drives the AVX-512 kernel
+    // directly. Without AVX-512F there is nothing of ours to test (matrixmultiply
+    // is covered above), and the test says so.
+    if !std::arch::is_x86_feature_detected!("avx512f") {
+        eprintln!("avx512_sgemm: this CPU has no AVX-512F; the kernel is not used here");
+        return;
+    }
+    let mut r = rng(16);
+    for &(m, n, k) in &[
+        (14usize, 32usize, 1usize),
+        (15, 33, 300),
+        (61, 97, 129),
+        (28, 64, 7),
+    ] {
+        for ta in [false, true] {
+            for tb in [false, true] {
+                let a = randn(&mut r, m * k);
+                let b = randn(&mut r, k * n);
+                let c0 = randn(&mut r, m * n);
+                let want: Vec<f64> = naive_gemm(ta, tb, m, n, k, &a, &b)
+                    .iter()
+                    .zip(&c0)
+                    .map(|(p, c)| 1.5 * p - c)
+                    .collect();
+                let mut c = f32v(&c0);
+                gemm::avx512::sgemm(ta, tb, m, n, k, 1.5, &f32v(&a), &f32v(&b), -1.0, &mut c);
+                assert_close_f32(
+                    &format!("avx512 {m}x{n}x{k} ta={ta} tb={tb}"),
+                    &c,
+                    &want,
+                    f32_tol(k),
+                );
+            }
+        }
+    }
+}
+
+/// FNV-1a over the bits of every battery output.
+fn battery_hash() -> u64 {
+    let mut h = 0xcbf29ce484222325u64;
+    for out in battery() {
+        for v in out {
+            for byte in v.to_bits().to_le_bytes() {
+                h = (h ^ byte as u64).wrapping_mul(0x100000001b3);
+            }
+        }
+    }
+    h
+}
+
+/// Prints the battery's hash; `..._across_process_thread_settings` runs this
+/// test in child processes under different thread settings.
+#[test]
+fn battery_hash_for_subprocess() {
+    println!("BATTERY_HASH={:016x}", battery_hash());
+}
+
+#[test]
+fn results_are_bit_identical_across_process_thread_settings() {
+    // matrixmultiply sizes its own thread pool from MATMUL_NUM_THREADS once per
+    // process, and rayon's global pool reads RAYON_NUM_THREADS, so each setting
+    // needs its own process.
+    let exe = std::env::current_exe().expect("test binary path");
+    let hashes: Vec<String> = ["1", "2", "3"]
+        .iter()
+        .map(|t| {
+            let out = std::process::Command::new(&exe)
+                .args([
+                    "--exact",
+                    "battery_hash_for_subprocess",
+                    "--nocapture",
+                    "--test-threads=1",
+                ])
+                .env("RAYON_NUM_THREADS", t)
+                .env("MATMUL_NUM_THREADS", t)
+                .output()
+                .expect("run the test binary");
+            let text = String::from_utf8_lossy(&out.stdout).to_string();
+            assert!(
+                out.status.success(),
+                "child with {t} threads failed: {text}"
+            );
+            text.lines()
+                .find_map(|l| {
+                    l.split("BATTERY_HASH=")
+                        .nth(1)
+                        .map(|h| h.chars().take(16).collect::<String>())
+                })
+                .unwrap_or_else(|| panic!("no hash from the child with {t} threads: {text}"))
+        })
+        .collect();
+    assert!(
+        hashes.iter().all(|h| h == &hashes[0]),
+        "hashes differ across thread settings: {hashes:?}"
+    );
+    assert_eq!(
+        hashes[0],
+        format!("{:016x}", battery_hash()),
+        "child and parent disagree"
+    );
 }

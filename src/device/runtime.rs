@@ -94,6 +94,10 @@ pub struct Runtime {
     /// Binding size the chunking plans for: the adapter's limit, or less
     /// when a test wants the chunked paths exercised on small tensors.
     binding_cap: Cell<u64>,
+    /// Kernels tuned for adapters that run invocations as CPU SIMD lanes
+    /// (lavapipe): barrier-free vec4 register-tile matmul, one row per
+    /// invocation layer norm; else workgroup-shared tiles and row trees.
+    cpu_style: Cell<bool>,
 }
 
 impl Runtime {
@@ -128,6 +132,11 @@ impl Runtime {
             )
         })?;
         let max_binding = limits.max_storage_buffer_binding_size;
+        let direct = match std::env::var("MORPHADAPT_KERNELS").as_deref() {
+            Ok("gpu") => false,
+            Ok("cpu") => true,
+            _ => adapter.get_info().device_type == wgpu::DeviceType::Cpu,
+        };
         let param_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kernel params"),
             size: (PARAM_SLOT * MAX_DISPATCHES_PER_SUBMIT) as u64,
@@ -170,6 +179,7 @@ impl Runtime {
             timer,
             submits: Cell::new(0),
             binding_cap: Cell::new(max_binding),
+            cpu_style: Cell::new(direct),
         })
     }
 
@@ -535,6 +545,15 @@ impl Runtime {
     pub fn set_binding_cap(&self, bytes: u64) {
         self.binding_cap
             .set(bytes.clamp(1024, self.limits.max_storage_buffer_binding_size));
+    }
+
+    pub fn cpu_style(&self) -> bool {
+        self.cpu_style.get()
+    }
+
+    /// Chooses the kernel family (tests run both on one adapter).
+    pub fn set_cpu_style(&self, on: bool) {
+        self.cpu_style.set(on);
     }
 
     // ---- timing (benchmarks) ----
