@@ -5,7 +5,7 @@
 //!
 //! # API (for PPO, pretrain, eval and the PEFT methods)
 //!
-//! ```ignore
+//! ```text
 //! let b = CpuBackend::new();
 //! let cfg: ModelConfig = toml_section.try_into()?;            // serde, unknown keys rejected
 //! let mut ac = ActorCritic::<CpuBackend>::new(&b, cfg, seed)?; // Metamorph init, seeded
