@@ -7,6 +7,10 @@
 //! it atomically. Reading it back is `Checkpoint::load` then
 //! `ActorCritic::from_checkpoint` (the model ignores entries that are not
 //! under `mu_net.`, `v_net.` or `log_std`).
+//!
+//! Opaque byte strings (a run's saved environment state) are stored as 1-D
+//! U8 tensors (`blobs`), so a checkpoint stays one file written atomically;
+//! safetensors readers elsewhere (PyTorch's) see them as uint8 tensors.
 
 use anyhow::{bail, Context, Result};
 use safetensors::tensor::{Dtype, TensorView};
@@ -36,10 +40,13 @@ impl HostTensor {
     }
 }
 
-/// Tensors (f32) and string metadata of one safetensors file.
+/// Tensors (f32), byte strings (U8) and string metadata of one
+/// safetensors file.
 #[derive(Clone, Debug, Default)]
 pub struct Checkpoint {
     pub tensors: BTreeMap<String, HostTensor>,
+    /// 1-D U8 tensors, as raw bytes.
+    pub blobs: BTreeMap<String, Vec<u8>>,
     pub metadata: BTreeMap<String, String>,
     /// Where it was read from (for error messages); None when built in memory.
     pub source: Option<PathBuf>,
@@ -59,11 +66,23 @@ impl Checkpoint {
     }
 
     pub fn insert_tensor(&mut self, name: &str, t: HostTensor) {
+        self.blobs.remove(name);
         self.tensors.insert(name.to_string(), t);
     }
 
     pub fn set_metadata(&mut self, key: &str, value: impl Into<String>) {
         self.metadata.insert(key.to_string(), value.into());
+    }
+
+    /// Stores `bytes` as the U8 tensor `name` (replacing a float tensor of
+    /// that name, if any).
+    pub fn insert_blob(&mut self, name: &str, bytes: Vec<u8>) {
+        self.tensors.remove(name);
+        self.blobs.insert(name.to_string(), bytes);
+    }
+
+    pub fn blob(&self, name: &str) -> Option<&[u8]> {
+        self.blobs.get(name).map(|b| b.as_slice())
     }
 
     pub fn get(&self, name: &str) -> Option<&HostTensor> {
@@ -96,7 +115,8 @@ impl Checkpoint {
     }
 
     /// Reads a safetensors file; F32 tensors as they are, F64/F16/BF16
-    /// converted to f32; other dtypes are an error naming the key.
+    /// converted to f32, 1-D U8 tensors as blobs; other dtypes are an error
+    /// naming the key.
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
         Self::from_bytes(&bytes, Some(path.to_path_buf()))
@@ -112,7 +132,18 @@ impl Checkpoint {
         let st = SafeTensors::deserialize(bytes)
             .map_err(|e| anyhow::anyhow!("{origin}: not a safetensors file: {e:?}"))?;
         let mut tensors = BTreeMap::new();
+        let mut blobs = BTreeMap::new();
         for (name, view) in st.tensors() {
+            if view.dtype() == Dtype::U8 {
+                if view.shape().len() != 1 {
+                    bail!(
+                        "{origin}: tensor {name} is U8 with shape {:?} (byte strings are 1-D)",
+                        view.shape()
+                    );
+                }
+                blobs.insert(name, view.data().to_vec());
+                continue;
+            }
             let data = to_f32(&view).with_context(|| format!("{origin}: tensor {name}"))?;
             tensors.insert(name, HostTensor::new(view.shape().to_vec(), data));
         }
@@ -123,6 +154,7 @@ impl Checkpoint {
             .unwrap_or_default();
         Ok(Checkpoint {
             tensors,
+            blobs,
             metadata,
             source,
         })
@@ -141,10 +173,18 @@ impl Checkpoint {
                 (k.clone(), b, t.shape.clone())
             })
             .collect();
-        let mut views = Vec::with_capacity(raw.len());
+        let mut views = Vec::with_capacity(raw.len() + self.blobs.len());
         for (k, b, s) in &raw {
             let v = TensorView::new(Dtype::F32, s.clone(), b)
                 .map_err(|e| anyhow::anyhow!("tensor {k}: {e:?}"))?;
+            views.push((k.clone(), v));
+        }
+        for (k, b) in &self.blobs {
+            if self.tensors.contains_key(k) {
+                bail!("checkpoint entry {k} is both a tensor and a byte string");
+            }
+            let v = TensorView::new(Dtype::U8, vec![b.len()], b)
+                .map_err(|e| anyhow::anyhow!("byte string {k}: {e:?}"))?;
             views.push((k.clone(), v));
         }
         let meta: Option<HashMap<String, String>> = if self.metadata.is_empty() {
@@ -220,12 +260,14 @@ mod tests {
             HostTensor::new(vec![2, 3], vec![1., 2., 3., 4., 5., -6.5]),
         );
         c.insert_tensor("s", HostTensor::scalar(7.0));
+        c.insert_blob("bytes", vec![0, 255, 7, 128, 3]);
         c.set_metadata("nhead", "2");
         let dir = std::env::temp_dir().join(format!("morphadapt-ckpt-{}", std::process::id()));
         let p = dir.join("c.safetensors");
         c.save(&p).unwrap();
         let r = Checkpoint::load(&p).unwrap();
         assert_eq!(r.tensors, c.tensors);
+        assert_eq!(r.blob("bytes"), Some(&[0u8, 255, 7, 128, 3][..]));
         assert_eq!(r.meta("nhead"), Some("2"));
         let e = r.require_shape("a.b", &[3, 2]).unwrap_err().to_string();
         assert!(e.contains("c.safetensors") && e.contains("a.b"), "{e}");

@@ -4,9 +4,17 @@
 //! RUN/config.toml (the effective config), RUN/robots.json, RUN/metrics.jsonl
 //! (one row per iteration), RUN/checkpoints/{init, iter_NNNNNN, final}.safetensors.
 //! A checkpoint holds the model, Adam's moments, PPO's carried state
-//! (normalisers, robot sampler, iteration) and, as metadata, the config, the
-//! robot list and the task, so `eval` and `--resume` need nothing else.
-//! Every file is written atomically.
+//! (normalisers, robot sampler, iteration), the environments' full state
+//! and the observation PPO acts on next (see `rl::state_io`), and, as
+//! metadata, the config, the robot list and the task, so `eval` and
+//! `--resume` need nothing else. Every file is written atomically.
+//!
+//! `--resume` from a checkpoint goes on bit for bit as the run would have
+//! without the stop (same metrics rows apart from timing, same tensors).
+//! A checkpoint written before the environment state was saved still
+//! resumes, with a warning: its environments start fresh episodes from a
+//! seed derived from (seed, iteration), so the run differs from an
+//! uninterrupted one from there on.
 
 use super::checkpoint::Checkpoint;
 use super::config::Config;
@@ -14,7 +22,7 @@ use super::metrics::{MetricsLog, MetricsRow};
 use crate::device::{Backend, DeviceArg};
 use crate::model::{ActorCritic, Task};
 use crate::rl::device_policy::DevicePolicy;
-use crate::rl::env_api::VecEnvApi;
+use crate::rl::env_api::{ObsBatch, VecEnvApi};
 use crate::rl::ppo::{IterStats, Ppo, PpoState};
 use crate::rl::state_io;
 use crate::util::atomic::write_atomic;
@@ -264,8 +272,9 @@ fn plan(o: &PretrainOptions, layout: &RunLayout) -> Result<Plan> {
     })
 }
 
-/// The env seed of a (re)start at `iteration`: a resumed run gets fresh
-/// but reproducible environments.
+/// The env seed of a (re)start at `iteration`. A resume from a checkpoint
+/// with environment state overwrites the envs with it; one without gets
+/// fresh but reproducible environments.
 fn env_seed(seed: u64, iteration: usize) -> u64 {
     seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (iteration as u64)
 }
@@ -285,10 +294,19 @@ pub fn pretrain<F: EnvFactory>(o: &PretrainOptions, factory: &F) -> Result<Pretr
     }
 }
 
+/// What the environments carry into a checkpoint: their state (None when
+/// the env cannot save it) and PPO's pending observation.
+struct EnvSide<'a> {
+    env: Option<Vec<u8>>,
+    pending_obs: Option<&'a ObsBatch>,
+}
+
+#[allow(clippy::too_many_arguments)]
 fn save_checkpoint<B: Backend>(
     b: &B,
     model: &ActorCritic<B>,
     state: &PpoState,
+    env: EnvSide<'_>,
     cfg: &Config,
     robots: &[PathBuf],
     path: &Path,
@@ -296,6 +314,9 @@ fn save_checkpoint<B: Backend>(
     let mut ck = model.to_checkpoint(b);
     model.adam_to_checkpoint(b, &mut ck);
     state_io::save_state(state, &mut ck);
+    if let Some(bytes) = env.env {
+        state_io::save_env_state(&mut ck, bytes, env.pending_obs);
+    }
     ck.set_metadata(META_CONFIG, cfg.to_toml());
     ck.set_metadata(META_ROBOTS, serde_json::to_string(robots)?);
     ck.set_metadata(META_TASK, cfg.env.task.clone());
@@ -317,7 +338,7 @@ fn train<B: Backend, F: EnvFactory>(
     } = p;
     let iterations = cfg.iterations();
     let start_iter = resume_from.as_ref().map_or(0, |(_, i)| *i);
-    let env = factory.make(
+    let mut env = factory.make(
         &robots,
         &cfg.env.task,
         cfg.ppo.num_envs,
@@ -327,11 +348,31 @@ fn train<B: Backend, F: EnvFactory>(
     let hfield_dim = probe.hfield.len() / probe.n.max(1);
     let obs_dim = probe.obs.len() / probe.n.max(1);
 
-    let (model, state) = match &resume_from {
+    let (model, state, pending_obs) = match &resume_from {
         Some((path, _)) => {
             let (mut m, ck) = ActorCritic::<B>::load(b, path)?;
             m.adam_from_checkpoint(b, &ck)?;
-            (m, state_io::load_state(&ck)?)
+            let state = state_io::load_state(&ck)?;
+            let pending = match state_io::load_env_state(&ck)? {
+                Some(r) => {
+                    env.load_state(&r.env).with_context(|| {
+                        format!("{}: restoring the environments", path.display())
+                    })?;
+                    r.pending_obs
+                }
+                None => {
+                    let msg = format!(
+                        "{} holds no environment state (written by an older morphadapt, or \
+                         by an env that cannot save it): the environments start fresh \
+                         episodes, so the resumed run will differ from an uninterrupted one",
+                        path.display()
+                    );
+                    log::warn!("{msg}");
+                    eprintln!("warning: {msg}");
+                    None
+                }
+            };
+            (m, state, pending)
         }
         None => {
             let mut mc = cfg.model.clone();
@@ -346,8 +387,12 @@ fn train<B: Backend, F: EnvFactory>(
                 &layout.robots(),
                 serde_json::to_string_pretty(&robots)?.as_bytes(),
             )?;
-            save_checkpoint(b, &m, &s, &cfg, &robots, &layout.init())?;
-            (m, s)
+            let side = EnvSide {
+                env: env.save_state()?,
+                pending_obs: None,
+            };
+            save_checkpoint(b, &m, &s, side, &cfg, &robots, &layout.init())?;
+            (m, s, None)
         }
     };
     if resume_from.is_some() {
@@ -367,6 +412,7 @@ fn train<B: Backend, F: EnvFactory>(
         DevicePolicy::new(b, model),
         state,
     )?;
+    ppo.set_pending_obs(pending_obs);
     let bar = if progress {
         indicatif::ProgressBar::new(iterations as u64)
     } else {
@@ -402,10 +448,15 @@ fn train<B: Backend, F: EnvFactory>(
             wall_s: wall0 + t0.elapsed().as_secs_f64(),
         })?;
         if s.iteration % cfg.run.checkpoint_every == 0 && s.iteration < iterations {
+            let side = EnvSide {
+                env: ppo.env.save_state()?,
+                pending_obs: ppo.pending_obs(),
+            };
             save_checkpoint(
                 b,
                 &ppo.policy.model,
                 &ppo.state,
+                side,
                 &cfg,
                 &robots,
                 &layout.iter(s.iteration),
@@ -421,10 +472,15 @@ fn train<B: Backend, F: EnvFactory>(
         last = Some(s);
     }
     bar.finish();
+    let side = EnvSide {
+        env: ppo.env.save_state()?,
+        pending_obs: ppo.pending_obs(),
+    };
     save_checkpoint(
         b,
         &ppo.policy.model,
         &ppo.state,
+        side,
         &cfg,
         &robots,
         &layout.final_(),

@@ -1,11 +1,12 @@
 //! What PPO needs from a vectorised environment and from a policy on a
 //! device: two narrow traits, implemented for the real `VecEnv` and
-//! `ActorCritic` in `adapters.rs` and by toy stand-ins in tests.
+//! `ActorCritic` in `physics_env.rs` and `device_policy.rs`, and by toy
+//! stand-ins in tests.
 
 use anyhow::Result;
 
 /// A batch of observations, host side, each field `[n, width]` row-major.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct ObsBatch {
     pub n: usize,
     /// Proprioceptive features `[n, 12·52]` (padded slots 0).
@@ -72,6 +73,17 @@ pub trait VecEnvApi {
     fn step(&mut self, act: &[f32]) -> Result<StepOut>;
     /// Reset-time robot probabilities (normalised).
     fn set_robot_weights(&mut self, w: &[f64]) -> Result<()>;
+    /// Every env's full state (episodes in progress, RNG streams, physics,
+    /// terrain) as bytes, so that `load_state` on an env built with the same
+    /// robots, task and env count goes on bit for bit. None: this env
+    /// cannot save its state (a resume then starts fresh episodes).
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        Ok(None)
+    }
+    /// Restores what `save_state` wrote.
+    fn load_state(&mut self, _bytes: &[u8]) -> Result<()> {
+        anyhow::bail!("this environment cannot restore a saved state")
+    }
 }
 
 /// PPO loss scalars of one minibatch.

@@ -71,6 +71,12 @@ impl VecEnvApi for PhysicsEnv {
     fn set_robot_weights(&mut self, w: &[f64]) -> Result<()> {
         self.inner.set_robot_weights(w)
     }
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        self.inner.snapshot().map(Some)
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        self.inner.restore(bytes)
+    }
 }
 
 /// Builds `PhysicsEnv`s from robot files.

@@ -141,6 +141,18 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
         })
     }
 
+    /// The normalised observation the next step acts on, once it has been
+    /// seen (it is merged into the statistics then): a checkpoint saves it,
+    /// so a resumed run does not merge it a second time.
+    pub fn pending_obs(&self) -> Option<&ObsBatch> {
+        self.current.as_ref()
+    }
+
+    /// Sets what `pending_obs` returns (restoring a checkpoint).
+    pub fn set_pending_obs(&mut self, o: Option<ObsBatch>) {
+        self.current = o;
+    }
+
     pub fn schedule(&self) -> LrSchedule {
         LrSchedule {
             base_lr: self.cfg.lr,

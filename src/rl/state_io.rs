@@ -2,7 +2,16 @@
 //! tensors `obs_rms.mean|var` (what another tool reads, as Metamorph's
 //! ob_rms), and the whole state exactly (f64 bit patterns) in the metadata
 //! key `morphadapt.ppo_state`, so a resumed run continues bit for bit.
+//!
+//! Beside it, what the environments carry (`save_env_state`): the bytes of
+//! `VecEnvApi::save_state` (episodes in progress, RNG streams, physics
+//! worlds, terrain) in the U8 tensor `morphadapt.env_state`, and the
+//! normalised observation PPO acts on next (bincode) in
+//! `morphadapt.pending_obs`. The action-noise and minibatch streams need no
+//! saving: each is derived from (seed, iteration). Checkpoints written
+//! before this have neither; `load_env_state` then returns None.
 
+use super::env_api::ObsBatch;
 use super::normalizer::{ObsNormalizer, RewardNormalizer, RunningMeanStd};
 use super::ppo::PpoState;
 use super::robot_sampler::RobotSampler;
@@ -11,6 +20,45 @@ use anyhow::{Context, Result};
 use serde::{Deserialize, Serialize};
 
 pub const META_PPO_STATE: &str = "morphadapt.ppo_state";
+pub const BLOB_ENV_STATE: &str = "morphadapt.env_state";
+pub const BLOB_PENDING_OBS: &str = "morphadapt.pending_obs";
+
+/// The environments' side of a checkpoint.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EnvResume {
+    /// `VecEnvApi::save_state`'s bytes.
+    pub env: Vec<u8>,
+    /// `Ppo::pending_obs` when the checkpoint was written.
+    pub pending_obs: Option<ObsBatch>,
+}
+
+pub fn save_env_state(ck: &mut Checkpoint, env: Vec<u8>, pending_obs: Option<&ObsBatch>) {
+    ck.insert_blob(BLOB_ENV_STATE, env);
+    ck.insert_blob(
+        BLOB_PENDING_OBS,
+        bincode::serialize(&pending_obs).expect("an observation batch serialises"),
+    );
+}
+
+/// None when the checkpoint holds no environment state (an older format,
+/// or an env that cannot save its state).
+pub fn load_env_state(ck: &Checkpoint) -> Result<Option<EnvResume>> {
+    let Some(env) = ck.blob(BLOB_ENV_STATE) else {
+        return Ok(None);
+    };
+    let pending = ck.blob(BLOB_PENDING_OBS).with_context(|| {
+        format!(
+            "{}: has {BLOB_ENV_STATE} but no {BLOB_PENDING_OBS}",
+            ck.origin()
+        )
+    })?;
+    let pending_obs: Option<ObsBatch> = bincode::deserialize(pending)
+        .with_context(|| format!("{}: {BLOB_PENDING_OBS} is malformed", ck.origin()))?;
+    Ok(Some(EnvResume {
+        env: env.to_vec(),
+        pending_obs,
+    }))
+}
 
 #[derive(Serialize, Deserialize)]
 struct Saved {
@@ -111,5 +159,35 @@ mod tests {
         assert_eq!(back.sampler.mean_len(2), 17.0);
         assert_eq!(back.iteration, 5);
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn env_state_round_trips_and_is_absent_from_old_checkpoints() {
+        let mut ck = Checkpoint::new();
+        assert_eq!(load_env_state(&ck).unwrap(), None);
+        let obs = ObsBatch {
+            n: 1,
+            obs: vec![f32::from_bits(0x7fc0_0001), -0.0, 1e-42],
+            obs_mask: vec![0.0, 1.0],
+            act_mask: vec![1.0],
+            hfield: vec![],
+        };
+        save_env_state(&mut ck, vec![1, 2, 3], Some(&obs));
+        let back = Checkpoint::from_bytes(&ck.to_bytes().unwrap(), None).unwrap();
+        let r = load_env_state(&back).unwrap().unwrap();
+        assert_eq!(r.env, vec![1, 2, 3]);
+        let p = r.pending_obs.unwrap();
+        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(
+            bits(&p.obs),
+            bits(&obs.obs),
+            "bit for bit, NaN payload included"
+        );
+        assert_eq!(
+            (p.n, &p.obs_mask, &p.act_mask),
+            (1, &obs.obs_mask, &obs.act_mask)
+        );
+        save_env_state(&mut ck, vec![9], None);
+        assert_eq!(load_env_state(&ck).unwrap().unwrap().pending_obs, None);
     }
 }

@@ -164,6 +164,64 @@ impl VecEnvApi for ToyEnv {
         self.weights = w.to_vec();
         Ok(())
     }
+    fn save_state(&self) -> Result<Option<Vec<u8>>> {
+        let p = self.rng.get_word_pos();
+        let st = ToyState {
+            num_robots: self.num_robots,
+            episode_steps: self.episode_steps,
+            rng_seed: self.rng.get_seed(),
+            rng_stream: self.rng.get_stream(),
+            rng_word_pos: [p as u64, (p >> 64) as u64],
+            weights: self.weights.clone(),
+            robot: self.robot.clone(),
+            sign: self.sign.clone(),
+            t: self.t.clone(),
+            ret: self.ret.clone(),
+        };
+        Ok(Some(bincode::serialize(&st)?))
+    }
+    fn load_state(&mut self, bytes: &[u8]) -> Result<()> {
+        let s: ToyState = bincode::deserialize(bytes)
+            .map_err(|e| anyhow::anyhow!("saved toy env state is malformed: {e}"))?;
+        ensure!(
+            s.num_robots == self.num_robots
+                && s.episode_steps == self.episode_steps
+                && s.robot.len() == self.num_envs(),
+            "saved toy env state has {} robots, {} steps per episode and {} envs; \
+             this env has {}, {} and {}",
+            s.num_robots,
+            s.episode_steps,
+            s.robot.len(),
+            self.num_robots,
+            self.episode_steps,
+            self.num_envs()
+        );
+        let mut rng = ChaCha8Rng::from_seed(s.rng_seed);
+        rng.set_stream(s.rng_stream);
+        rng.set_word_pos(s.rng_word_pos[0] as u128 | ((s.rng_word_pos[1] as u128) << 64));
+        self.rng = rng;
+        self.weights = s.weights;
+        self.robot = s.robot;
+        self.sign = s.sign;
+        self.t = s.t;
+        self.ret = s.ret;
+        Ok(())
+    }
+}
+
+/// Everything a `ToyEnv` carries between steps.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct ToyState {
+    num_robots: usize,
+    episode_steps: usize,
+    rng_seed: [u8; 32],
+    rng_stream: u64,
+    rng_word_pos: [u64; 2],
+    weights: Vec<f64>,
+    robot: Vec<usize>,
+    sign: Vec<Vec<f32>>,
+    t: Vec<usize>,
+    ret: Vec<f64>,
 }
 
 /// `EnvFactory` for the toy task (robot files are only counted).

@@ -525,3 +525,78 @@ impl Sim {
         })
     }
 }
+
+/// A `Sim`'s carried state, borrowed for writing: every rapier set that
+/// lives from one step to the next (bodies, colliders, both joint sets,
+/// islands, the broad phase's BVH and pairs, the narrow phase's contact
+/// graph with its warm-start impulses) and the task's static colliders.
+#[derive(serde::Serialize)]
+struct SimStateRef<'a> {
+    bodies: &'a RigidBodySet,
+    colliders: &'a ColliderSet,
+    impulse_joints: &'a ImpulseJointSet,
+    multibody_joints: &'a MultibodyJointSet,
+    islands: &'a IslandManager,
+    broad_phase: &'a BroadPhaseBvh,
+    narrow_phase: &'a NarrowPhase,
+    soft: &'a SoftBodySet,
+    statics: &'a [ColliderHandle],
+    static_body: RigidBodyHandle,
+}
+
+/// The same fields, owned, for reading (bincode lays both out alike).
+#[derive(serde::Deserialize)]
+struct SimState {
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    soft: SoftBodySet,
+    statics: Vec<ColliderHandle>,
+    static_body: RigidBodyHandle,
+}
+
+impl Sim {
+    /// The carried state as bytes (bincode of rapier's serde forms). Not
+    /// in it: the pipeline and CCD solver (per-step workspaces; a restored
+    /// Sim gets fresh ones) and what `Sim::new` derives from the template
+    /// and `PhysicsParams` (integration parameters, gravity).
+    pub fn snapshot(&self) -> Result<Vec<u8>> {
+        let w = &self.world;
+        bincode::serialize(&SimStateRef {
+            bodies: &w.bodies,
+            colliders: &w.colliders,
+            impulse_joints: &w.impulse_joints,
+            multibody_joints: &w.multibody_joints,
+            islands: &w.islands,
+            broad_phase: &w.broad_phase,
+            narrow_phase: &w.narrow_phase,
+            soft: &self.soft,
+            statics: &self.statics,
+            static_body: self.static_body,
+        })
+        .context("serialising a rapier world")
+    }
+
+    /// A Sim of `template` with `p` in the state `snapshot` wrote.
+    pub fn from_snapshot(template: &RobotTemplate, p: PhysicsParams, bytes: &[u8]) -> Result<Self> {
+        let s: SimState = bincode::deserialize(bytes).context("reading a saved rapier world")?;
+        let mut sim = Sim::new(template, p);
+        sim.world = World {
+            bodies: s.bodies,
+            colliders: s.colliders,
+            impulse_joints: s.impulse_joints,
+            multibody_joints: s.multibody_joints,
+            islands: s.islands,
+            broad_phase: s.broad_phase,
+            narrow_phase: s.narrow_phase,
+        };
+        sim.soft = s.soft;
+        sim.statics = s.statics;
+        sim.static_body = s.static_body;
+        Ok(sim)
+    }
+}

@@ -250,3 +250,15 @@ impl Env {
         }
     }
 }
+
+impl Env {
+    /// The torso x the next step's reward is measured from (checkpoints
+    /// save it with the rest of the env's state).
+    pub fn prev_x(&self) -> f32 {
+        self.prev_x
+    }
+
+    pub fn set_prev_x(&mut self, x: f32) {
+        self.prev_x = x;
+    }
+}

@@ -614,6 +614,224 @@ impl VecEnv {
     }
 }
 
+/// Version of the bytes `VecEnv::snapshot` writes.
+pub const SNAPSHOT_FORMAT: u32 = 1;
+
+/// A ChaCha8 stream exactly: seed, stream and position.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct RngState {
+    seed: [u8; 32],
+    stream: u64,
+    /// The 128-bit word position, low then high half.
+    word_pos: [u64; 2],
+}
+
+impl RngState {
+    fn of(r: &ChaCha8Rng) -> Self {
+        let p = r.get_word_pos();
+        Self {
+            seed: r.get_seed(),
+            stream: r.get_stream(),
+            word_pos: [p as u64, (p >> 64) as u64],
+        }
+    }
+    fn rng(&self) -> ChaCha8Rng {
+        let mut r = ChaCha8Rng::from_seed(self.seed);
+        r.set_stream(self.stream);
+        r.set_word_pos(self.word_pos[0] as u128 | ((self.word_pos[1] as u128) << 64));
+        r
+    }
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct GridState {
+    x0: f32,
+    y0: f32,
+    nx: usize,
+    ny: usize,
+    heights: Vec<f32>,
+}
+
+/// One env: its robot, reset stream, rapier world, terrain and episode
+/// counters. The per-step scratch (actions, body states) is recomputed.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct SlotState {
+    robot: usize,
+    rng: RngState,
+    sim: Vec<u8>,
+    grid: Option<GridState>,
+    steps: u32,
+    ret: f64,
+    init_height: f32,
+    prev_x: f32,
+    reset_noise: f32,
+}
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct VecEnvState {
+    format: u32,
+    task: String,
+    /// substeps, solver iterations, self contacts (must match on restore).
+    params: (usize, usize, bool),
+    robot_names: Vec<String>,
+    weights: Vec<f64>,
+    unstable_episodes: u64,
+    slots: Vec<SlotState>,
+    /// The observation batch at the time of the snapshot: a restore
+    /// recomputes it from the state and must get these bits back.
+    obs: Vec<f32>,
+    obs_mask: Vec<f32>,
+    act_mask: Vec<f32>,
+    hfield: Vec<f32>,
+}
+
+fn same_bits(a: &[f32], b: &[f32]) -> bool {
+    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+}
+
+impl VecEnv {
+    /// Every env's full state as bytes (bincode), for a checkpoint: what
+    /// `restore` needs to go on exactly as this VecEnv would.
+    pub fn snapshot(&self) -> Result<Vec<u8>> {
+        let robots = &self.robots;
+        let slots = self
+            .slots
+            .par_iter()
+            .map(|s| {
+                let e = &s.env;
+                Ok(SlotState {
+                    robot: s.robot,
+                    rng: RngState::of(&s.rng),
+                    sim: e
+                        .sim
+                        .snapshot()
+                        .with_context(|| format!("env on robot {}", robots[s.robot].name()))?,
+                    grid: e.grid.as_ref().map(|g| GridState {
+                        x0: g.x0,
+                        y0: g.y0,
+                        nx: g.nx,
+                        ny: g.ny,
+                        heights: g.heights.clone(),
+                    }),
+                    steps: e.steps,
+                    ret: e.ret,
+                    init_height: e.init_height,
+                    prev_x: e.prev_x(),
+                    reset_noise: e.reset_noise,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let p = self.params;
+        bincode::serialize(&VecEnvState {
+            format: SNAPSHOT_FORMAT,
+            task: format!("{:?}", self.task),
+            params: (p.substeps, p.solver_iterations, p.self_contacts),
+            robot_names: self.robot_names(),
+            weights: self.weights.clone(),
+            unstable_episodes: self.unstable_episodes,
+            slots,
+            obs: self.obs.clone(),
+            obs_mask: self.obs_mask.clone(),
+            act_mask: self.act_mask.clone(),
+            hfield: self.hfield.clone(),
+        })
+        .context("serialising the environments")
+    }
+
+    /// Puts every env in the state `snapshot` wrote. The VecEnv must have
+    /// the same robots (by name, in order), task, physics parameters and
+    /// env count; anything else is an error saying which differs.
+    pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
+        let s: VecEnvState =
+            bincode::deserialize(bytes).context("saved environment state is malformed")?;
+        if s.format != SNAPSHOT_FORMAT {
+            bail!(
+                "saved environment state has format {}, this build reads {SNAPSHOT_FORMAT}",
+                s.format
+            );
+        }
+        let task = format!("{:?}", self.task);
+        if s.task != task {
+            bail!("saved environments ran task {}, these run {task}", s.task);
+        }
+        let p = self.params;
+        if s.params != (p.substeps, p.solver_iterations, p.self_contacts) {
+            bail!(
+                "saved environments used physics (substeps, solver iterations, self contacts) {:?}, these use {:?}",
+                s.params,
+                (p.substeps, p.solver_iterations, p.self_contacts)
+            );
+        }
+        if s.robot_names != self.robot_names() {
+            bail!(
+                "saved environments ran robots {:?}, these run {:?}",
+                s.robot_names,
+                self.robot_names()
+            );
+        }
+        if s.slots.len() != self.slots.len() {
+            bail!(
+                "saved state holds {} environments, this VecEnv has {}",
+                s.slots.len(),
+                self.slots.len()
+            );
+        }
+        if s.weights.len() != self.robots.len()
+            || s.slots.iter().any(|x| x.robot >= self.robots.len())
+        {
+            bail!("saved environment state refers to robots that are not there");
+        }
+        let (robots, task, params) = (&self.robots, self.task, self.params);
+        let slots = s
+            .slots
+            .into_par_iter()
+            .map(|st| {
+                let r = &robots[st.robot];
+                let t = &r.template;
+                // Env::new's reset draws from a throw-away stream; every
+                // field it set is overwritten below.
+                let mut env = Env::new(t, task, params, &mut ChaCha8Rng::seed_from_u64(0));
+                env.sim = super::physics::Sim::from_snapshot(t, params, &st.sim)
+                    .with_context(|| format!("env on robot {}", r.name()))?;
+                env.grid = st.grid.map(|g| terrain::HeightGrid {
+                    x0: g.x0,
+                    y0: g.y0,
+                    nx: g.nx,
+                    ny: g.ny,
+                    heights: g.heights,
+                });
+                env.steps = st.steps;
+                env.ret = st.ret;
+                env.init_height = st.init_height;
+                env.set_prev_x(st.prev_x);
+                env.reset_noise = st.reset_noise;
+                let n = t.actuators.len();
+                Ok(Slot {
+                    env,
+                    robot: st.robot,
+                    rng: st.rng.rng(),
+                    actions: vec![0.0; n],
+                    bodies: vec![BodyState::default(); t.body_handles.len()],
+                    qpos: vec![0.0; n],
+                    qvel: vec![0.0; n],
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        self.slots = slots;
+        self.weights = s.weights;
+        self.unstable_episodes = s.unstable_episodes;
+        self.write_all_obs();
+        if !(same_bits(&self.obs, &s.obs)
+            && same_bits(&self.obs_mask, &s.obs_mask)
+            && same_bits(&self.act_mask, &s.act_mask)
+            && same_bits(&self.hfield, &s.hfield))
+        {
+            bail!("the restored environments do not reproduce the saved observation");
+        }
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
