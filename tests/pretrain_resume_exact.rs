@@ -11,7 +11,7 @@ use anyhow::{bail, Result};
 use morphadapt::device::DeviceArg;
 use morphadapt::exp::checkpoint::Checkpoint;
 use morphadapt::exp::eval::{eval, EvalOptions};
-use morphadapt::exp::metrics::{read_rows, MetricsRow};
+use morphadapt::exp::metrics::read_rows;
 use morphadapt::exp::pretrain::{pretrain, EnvFactory, PretrainOptions, RunLayout};
 use morphadapt::rl::env_api::{ObsBatch, StepOut, VecEnvApi};
 use morphadapt::rl::physics_env::PhysicsFactory;
@@ -92,12 +92,21 @@ fn resume_opts(d: &Path, out: &str) -> PretrainOptions {
     }
 }
 
-fn rows(d: &Path, out: &str) -> Vec<MetricsRow> {
-    read_rows(&RunLayout::new(&d.join(out)).metrics())
+/// The rows as written, each line up to its timing fields (text, so that a
+/// float that did not survive a re-read on resume shows up).
+fn rows(d: &Path, out: &str) -> Vec<String> {
+    let p = RunLayout::new(&d.join(out)).metrics();
+    let n = read_rows(&p).unwrap().len();
+    let lines: Vec<String> = std::fs::read_to_string(&p)
         .unwrap()
-        .iter()
-        .map(|r| r.without_timing())
-        .collect()
+        .lines()
+        .map(|l| {
+            let cut = l.find(",\"fps\":").expect("a row with its timing fields");
+            l[..cut].to_string()
+        })
+        .collect();
+    assert_eq!(lines.len(), n);
+    lines
 }
 
 /// Every entry of two checkpoints, f32 tensors compared by their bits.
