@@ -10,3 +10,4 @@ pub mod metrics;
 pub mod policy_cli;
 pub mod pretrain;
 pub mod run_cli;
+pub mod trace;

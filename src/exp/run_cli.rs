@@ -53,6 +53,11 @@ pub struct EvalArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Instead of evaluating: record one episode per robot (actions, torso
+    /// path, rewards) as JSON into this file (replay it in MuJoCo with
+    /// scripts/replay_mujoco.py).
+    #[arg(long)]
+    pub trace: Option<PathBuf>,
 }
 
 #[derive(clap::Args, Debug)]
@@ -92,6 +97,27 @@ pub fn run_pretrain(a: &PretrainArgs) -> Result<()> {
 }
 
 pub fn run_eval(a: &EvalArgs) -> Result<()> {
+    if let Some(out) = &a.trace {
+        let eps = super::trace::trace(&super::trace::TraceOptions {
+            checkpoint: a.checkpoint.clone(),
+            robots: a.robots.clone(),
+            task: a.task.clone(),
+            device: a.device,
+            seed: a.seed,
+            out: out.clone(),
+        })?;
+        for e in &eps {
+            println!(
+                "{}: return {:.1} over {} steps{}",
+                e.robot,
+                e.ret,
+                e.len,
+                if e.terminated { " (terminated)" } else { "" }
+            );
+        }
+        println!("trace written to {}", out.display());
+        return Ok(());
+    }
     let rep = eval(
         &EvalOptions {
             checkpoint: a.checkpoint.clone(),

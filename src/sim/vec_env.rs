@@ -394,6 +394,25 @@ impl VecEnv {
         s.env.sim.set_torso_pose(t, pose);
     }
 
+    /// Env `env`'s torso position (world frame), for traces.
+    pub fn torso_position(&self, env: usize) -> [f32; 3] {
+        let s = &self.slots[env];
+        let p = s.env.torso_pos(&self.robots[s.robot].template);
+        [p.x, p.y, p.z]
+    }
+
+    /// Env `env`'s hinge angles and velocities (rad, rad/s) in actuator
+    /// order, as of its last observation.
+    pub fn joint_state(&self, env: usize) -> (&[f32], &[f32]) {
+        let s = &self.slots[env];
+        (&s.qpos, &s.qvel)
+    }
+
+    /// The robot env `env` currently runs (index into `robots()`).
+    pub fn robot_of(&self, env: usize) -> usize {
+        self.slots[env].robot
+    }
+
     pub fn obs(&self) -> BatchObs<'_> {
         BatchObs {
             num_envs: self.slots.len(),
