@@ -23,6 +23,7 @@ def mujoco_drop(path, steps):
     torso = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, "torso/0")
     for _ in range(steps * FRAME_SKIP):
         mujoco.mj_step(model, data)
+    mujoco.mj_forward(model, data)  # xpos after mj_step is the pre-step pose
     return [float(v) for v in data.xpos[torso]]
 
 

@@ -118,6 +118,8 @@ def episode(ep, policy, norm, rng, first):
         d.ctrl[:] = [np.clip(mu[s], -1, 1) for s in obs_of.slots]
         for _ in range(FRAME_SKIP):
             mujoco.mj_step(model, d)
+        # mj_step leaves xpos/xquat/cvel at the pre-step state: refresh them
+        mujoco.mj_forward(model, d)
         nx = d.xpos[1][0]
         ret += (nx - x) / CONTROL_DT
         x = nx

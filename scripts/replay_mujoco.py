@@ -47,6 +47,8 @@ def replay(ep):
         data.ctrl[:] = a
         for _ in range(FRAME_SKIP):
             mujoco.mj_step(model, data)
+        # mj_step leaves xpos/xquat/cvel at the pre-step state: refresh them
+        mujoco.mj_forward(model, data)
         p = data.xpos[torso].copy()
         path.append(p)
         if alive is None and p[2] <= 0.5 * z0:

@@ -91,6 +91,11 @@ fn trace_records_the_evaluated_episode() {
         let n = e.actions.len();
         assert_eq!(n, e.len);
         assert_eq!(e.rewards.len(), n);
+        assert_eq!(e.obs.len(), n);
+        assert_eq!(e.obs[0], e.obs0);
+        if n > 1 {
+            assert_eq!(e.obs[1], e.obs1);
+        }
         let sum: f64 = e.rewards.iter().map(|&x| x as f64).sum();
         assert!((sum - e.ret).abs() < 1e-3 * (1.0 + e.ret.abs()));
         // every step but a terminating last one has its torso position, and

@@ -41,6 +41,8 @@ pub struct EpisodeTrace {
     pub obs1: Vec<f32>,
     /// Each motor's action slot (token · 2 + joint slot).
     pub actuator_slot: Vec<usize>,
+    /// Per control step: the raw observation the policy saw, [12·52].
+    pub obs: Vec<Vec<f32>>,
     /// Per control step: the action fed to each motor (clipped to [−1, 1]).
     pub actions: Vec<Vec<f32>>,
     /// Per control step: the torso position after it (the last step of a
@@ -139,6 +141,7 @@ pub fn record_episode<P: PolicyApi>(
         act_padding_mask: o0.act_padding_mask.to_vec(),
         obs1: Vec::new(),
         actuator_slot: robot.layout.actuator_slot.clone(),
+        obs: Vec::new(),
         actions: Vec::new(),
         torso: Vec::new(),
         rewards: Vec::new(),
@@ -149,6 +152,7 @@ pub fn record_episode<P: PolicyApi>(
     // the time limit ends every episode; this only guards a broken env
     for _ in 0..100_000 {
         let o = env.obs();
+        t.obs.push(o.obs.to_vec());
         let mut batch = ObsBatch {
             n: 1,
             obs: o.obs.to_vec(),

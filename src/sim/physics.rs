@@ -524,4 +524,75 @@ impl Sim {
                 || w.length() > 1.0e4
         })
     }
+
+    /// Every robot body's (centre-of-mass linear, angular) velocity in the
+    /// world frame, `template.body_handles` order, computed from the
+    /// multibody's generalized velocities as rapier's own velocity update
+    /// does. Why not `RigidBody::linvel/angvel`: rapier refreshes those from
+    /// the generalized velocities only at the start of its next step, so
+    /// right after a step they lag by a solver substep (they miss the last
+    /// contact and joint-limit solve) and disagree with the joint velocities.
+    pub fn body_velocities(&self, template: &RobotTemplate, out: &mut Vec<(Vector, Vector)>) {
+        out.clear();
+        let mbs = &self.world.multibody_joints;
+        let bodies = &self.world.bodies;
+        let links = mbs
+            .rigid_body_link(template.torso())
+            .and_then(|id| mbs.get_multibody(id.multibody));
+        let Some(mb) = links else {
+            out.extend(
+                template
+                    .body_handles
+                    .iter()
+                    .map(|&h| (bodies[h].linvel(), bodies[h].angvel())),
+            );
+            return;
+        };
+        let gv = mb.generalized_velocity();
+        let mut vel: Vec<RigidBodyVelocity<Real>> = Vec::with_capacity(mb.num_links());
+        for i in 0..mb.num_links() {
+            let link = mb.link(i).expect("link index in range");
+            let jv = link
+                .joint()
+                .jacobian_mul_coordinates(&gv.as_slice()[link.assembly_id()..]);
+            let v = match link.parent_id() {
+                None => jv,
+                Some(p) => {
+                    // links are stored parents first
+                    let parent = mb.link(p).expect("parent link");
+                    let jv = jv.transformed(
+                        &(parent.local_to_world().rotation
+                            * link.joint().data.local_frame1.rotation),
+                    );
+                    let pv = vel[p];
+                    let com = bodies[link.rigid_body_handle()].center_of_mass();
+                    let pcom = bodies[parent.rigid_body_handle()].center_of_mass();
+                    let anchor =
+                        *link.local_to_world() * link.joint().data.local_frame2.translation;
+                    RigidBodyVelocity {
+                        linvel: pv.linvel
+                            + jv.linvel
+                            + pv.angvel.cross(com - pcom)
+                            + jv.angvel.cross(com - anchor),
+                        angvel: pv.angvel + jv.angvel,
+                    }
+                }
+            };
+            vel.push(v);
+        }
+        out.extend(
+            template
+                .body_handles
+                .iter()
+                .map(|&h| match mbs.rigid_body_link(h) {
+                    Some(id)
+                        if id.multibody
+                            == mbs.rigid_body_link(template.torso()).unwrap().multibody =>
+                    {
+                        (vel[id.id].linvel, vel[id.id].angvel)
+                    }
+                    _ => (bodies[h].linvel(), bodies[h].angvel()),
+                }),
+        );
+    }
 }

@@ -437,11 +437,12 @@ impl VecEnv {
 
     fn read_state(s: &mut Slot, robot: &Robot) {
         let t = &robot.template;
-        for (b, &h) in s.bodies.iter_mut().zip(&t.body_handles) {
+        // velocities from the joint state, not the lagging rigid-body copies
+        let mut vels = Vec::with_capacity(t.body_handles.len());
+        s.env.sim.body_velocities(t, &mut vels);
+        for ((b, &h), &(v, w)) in s.bodies.iter_mut().zip(&t.body_handles).zip(&vels) {
             let rb = &s.env.sim.world.bodies[h];
             let p = rb.translation();
-            let v = rb.linvel();
-            let w = rb.angvel();
             let q = *rb.rotation();
             *b = BodyState {
                 pos: [p.x, p.y, p.z],
