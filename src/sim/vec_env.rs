@@ -394,6 +394,25 @@ impl VecEnv {
         s.env.sim.set_torso_pose(t, pose);
     }
 
+    /// Env `env`'s torso position (world frame), for traces.
+    pub fn torso_position(&self, env: usize) -> [f32; 3] {
+        let s = &self.slots[env];
+        let p = s.env.torso_pos(&self.robots[s.robot].template);
+        [p.x, p.y, p.z]
+    }
+
+    /// Env `env`'s hinge angles and velocities (rad, rad/s) in actuator
+    /// order, as of its last observation.
+    pub fn joint_state(&self, env: usize) -> (&[f32], &[f32]) {
+        let s = &self.slots[env];
+        (&s.qpos, &s.qvel)
+    }
+
+    /// The robot env `env` currently runs (index into `robots()`).
+    pub fn robot_of(&self, env: usize) -> usize {
+        self.slots[env].robot
+    }
+
     pub fn obs(&self) -> BatchObs<'_> {
         BatchObs {
             num_envs: self.slots.len(),
@@ -418,11 +437,12 @@ impl VecEnv {
 
     fn read_state(s: &mut Slot, robot: &Robot) {
         let t = &robot.template;
-        for (b, &h) in s.bodies.iter_mut().zip(&t.body_handles) {
+        // velocities from the joint state, not the lagging rigid-body copies
+        let mut vels = Vec::with_capacity(t.body_handles.len());
+        s.env.sim.body_velocities(t, &mut vels);
+        for ((b, &h), &(v, w)) in s.bodies.iter_mut().zip(&t.body_handles).zip(&vels) {
             let rb = &s.env.sim.world.bodies[h];
             let p = rb.translation();
-            let v = rb.linvel();
-            let w = rb.angvel();
             let q = *rb.rotation();
             *b = BodyState {
                 pos: [p.x, p.y, p.z],
