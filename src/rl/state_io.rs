@@ -5,7 +5,10 @@
 //!
 //! Beside it, what the environments carry (`save_env_state`): the bytes of
 //! `VecEnvApi::save_state` (episodes in progress, RNG streams, physics
-//! worlds, terrain) in the U8 tensor `morphadapt.env_state`, and the
+//! worlds, terrain), raw DEFLATE-compressed (level 1: the terrain grids make
+//! it 8 MB per env on variable terrain, ~0.1 MB compressed; the codec is
+//! named in the metadata key `morphadapt.env_state_codec`), in the U8
+//! tensor `morphadapt.env_state`, and the
 //! normalised observation PPO acts on next (bincode) in
 //! `morphadapt.pending_obs`. The action-noise and minibatch streams need no
 //! saving: each is derived from (seed, iteration). Checkpoints written
@@ -22,6 +25,10 @@ use serde::{Deserialize, Serialize};
 pub const META_PPO_STATE: &str = "morphadapt.ppo_state";
 pub const BLOB_ENV_STATE: &str = "morphadapt.env_state";
 pub const BLOB_PENDING_OBS: &str = "morphadapt.pending_obs";
+pub const META_ENV_CODEC: &str = "morphadapt.env_state_codec";
+const CODEC_DEFLATE: &str = "deflate";
+/// A saved env state larger than this is refused as corrupt.
+const MAX_ENV_STATE: usize = 16 << 30;
 
 /// The environments' side of a checkpoint.
 #[derive(Clone, Debug, PartialEq)]
@@ -33,7 +40,11 @@ pub struct EnvResume {
 }
 
 pub fn save_env_state(ck: &mut Checkpoint, env: Vec<u8>, pending_obs: Option<&ObsBatch>) {
-    ck.insert_blob(BLOB_ENV_STATE, env);
+    ck.insert_blob(
+        BLOB_ENV_STATE,
+        miniz_oxide::deflate::compress_to_vec(&env, 1),
+    );
+    ck.set_metadata(META_ENV_CODEC, CODEC_DEFLATE);
     ck.insert_blob(
         BLOB_PENDING_OBS,
         bincode::serialize(&pending_obs).expect("an observation batch serialises"),
@@ -43,8 +54,20 @@ pub fn save_env_state(ck: &mut Checkpoint, env: Vec<u8>, pending_obs: Option<&Ob
 /// None when the checkpoint holds no environment state (an older format,
 /// or an env that cannot save its state).
 pub fn load_env_state(ck: &Checkpoint) -> Result<Option<EnvResume>> {
-    let Some(env) = ck.blob(BLOB_ENV_STATE) else {
+    let Some(stored) = ck.blob(BLOB_ENV_STATE) else {
         return Ok(None);
+    };
+    let env = match ck.meta(META_ENV_CODEC) {
+        None => stored.to_vec(),
+        Some(CODEC_DEFLATE) => {
+            miniz_oxide::inflate::decompress_to_vec_with_limit(stored, MAX_ENV_STATE).map_err(
+                |e| anyhow::anyhow!("{}: {BLOB_ENV_STATE} does not inflate: {e:?}", ck.origin()),
+            )?
+        }
+        Some(c) => anyhow::bail!(
+            "{}: metadata {META_ENV_CODEC} = {c:?} (this build reads {CODEC_DEFLATE:?})",
+            ck.origin()
+        ),
     };
     let pending = ck.blob(BLOB_PENDING_OBS).with_context(|| {
         format!(
@@ -54,10 +77,7 @@ pub fn load_env_state(ck: &Checkpoint) -> Result<Option<EnvResume>> {
     })?;
     let pending_obs: Option<ObsBatch> = bincode::deserialize(pending)
         .with_context(|| format!("{}: {BLOB_PENDING_OBS} is malformed", ck.origin()))?;
-    Ok(Some(EnvResume {
-        env: env.to_vec(),
-        pending_obs,
-    }))
+    Ok(Some(EnvResume { env, pending_obs }))
 }
 
 #[derive(Serialize, Deserialize)]
@@ -172,10 +192,15 @@ mod tests {
             act_mask: vec![1.0],
             hfield: vec![],
         };
-        save_env_state(&mut ck, vec![1, 2, 3], Some(&obs));
+        let env: Vec<u8> = (0..5000u32).map(|i| (i % 7) as u8).collect();
+        save_env_state(&mut ck, env.clone(), Some(&obs));
+        assert!(
+            ck.blob(BLOB_ENV_STATE).unwrap().len() < env.len() / 10,
+            "compressed"
+        );
         let back = Checkpoint::from_bytes(&ck.to_bytes().unwrap(), None).unwrap();
         let r = load_env_state(&back).unwrap().unwrap();
-        assert_eq!(r.env, vec![1, 2, 3]);
+        assert_eq!(r.env, env);
         let p = r.pending_obs.unwrap();
         let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
         assert_eq!(
@@ -189,5 +214,11 @@ mod tests {
         );
         save_env_state(&mut ck, vec![9], None);
         assert_eq!(load_env_state(&ck).unwrap().unwrap().pending_obs, None);
+        ck.insert_blob(BLOB_ENV_STATE, vec![0xff; 8]);
+        let e = load_env_state(&ck).unwrap_err().to_string();
+        assert!(e.contains(BLOB_ENV_STATE), "{e}");
+        ck.set_metadata(META_ENV_CODEC, "zstd");
+        let e = load_env_state(&ck).unwrap_err().to_string();
+        assert!(e.contains("zstd") && e.contains(META_ENV_CODEC), "{e}");
     }
 }
