@@ -211,8 +211,19 @@ fn plan(o: &PretrainOptions, layout: &RunLayout) -> Result<Plan> {
         )
         .with_context(|| format!("{}: not a list of robot paths", layout.robots().display()))?;
         let mut cfg = cfg;
+        let planned = cfg.iterations();
         if let Some(n) = o.iterations {
             cfg.run.iterations = Some(n);
+        }
+        if cfg.iterations() != planned {
+            // the cosine learning rate spans the whole run
+            eprintln!(
+                "warning: --iterations {} changes the run's length from {planned}: the \
+                 learning-rate schedule changes with it, so the run will differ from one \
+                 started with {} iterations",
+                cfg.iterations(),
+                cfg.iterations()
+            );
         }
         if let Some(k) = o.checkpoint_every {
             cfg.run.checkpoint_every = k;
