@@ -3,7 +3,11 @@
 env`: timestep 0.005, frame_skip 4 (one env step = 0.02 s), one process on
 one core. Prints JSON {"env_steps_per_s", "per_core", "threads": 1, ...}.
 
-usage: bench_mujoco.py --robots DIR [--limit 20] [--steps 200]
+usage: bench_mujoco.py --robots DIR [--limit 20] [--steps 200] [--overshoot]
+
+--overshoot: instead of timing, hold every control at +1, then at -1, for
+--steps control steps from the rest pose and print how far the hinges pass
+their ranges (fraction of the range), as `morphadapt bench env --overshoot`.
 """
 import argparse
 import json
@@ -21,7 +25,10 @@ def main():
     ap.add_argument("--limit", type=int, default=20)
     ap.add_argument("--steps", type=int, default=200, help="env steps per robot")
     ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--overshoot", action="store_true")
     a = ap.parse_args()
+    if a.overshoot:
+        return overshoot(a)
     rng = np.random.default_rng(a.seed)
     envs = []
     for f in robot_files(a.robots, a.limit):
@@ -52,6 +59,31 @@ def main():
                       "wall_s": elapsed, "cpu_s": cpu,
                       "robots": len(envs), "env_steps": total,
                       "mujoco": mujoco.__version__}))
+
+
+def overshoot(a):
+    per_robot = []
+    for f in robot_files(a.robots, a.limit):
+        m = load_with_floor(f)
+        hinges = [j for j in range(m.njnt) if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE
+                  and m.jnt_limited[j]]
+        worst = 0.0
+        for sign in (1.0, -1.0):
+            d = mujoco.MjData(m)
+            d.ctrl[:] = sign
+            for _ in range(a.steps * FRAME_SKIP):
+                mujoco.mj_step(m, d)
+                for j in hinges:
+                    lo, hi = m.jnt_range[j]
+                    q = (d.qpos[m.jnt_qposadr[j]] - lo) / (hi - lo)
+                    worst = max(worst, q - 1.0, -q)
+        per_robot.append(float(worst))
+    s = sorted(per_robot)
+    print(json.dumps({"robots": len(s), "steps": a.steps, "max_overshoot": s[-1],
+                      "median_robot_overshoot": s[len(s) // 2],
+                      "robots_over_5pct": int(sum(x > 0.05 for x in s)),
+                      "robots_over_10pct": int(sum(x > 0.10 for x in s)),
+                      "per_robot": per_robot}))
 
 
 if __name__ == "__main__":

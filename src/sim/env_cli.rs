@@ -39,6 +39,9 @@ pub enum EnvCmd {
         /// rapier solver iterations per step (solver study).
         #[arg(long)]
         iters: Option<usize>,
+        /// Speculative joint limits in the actuators on/off (solver study).
+        #[arg(long)]
+        speculative_limits: Option<bool>,
         /// No robot–robot contacts (solver study).
         #[arg(long)]
         no_self_contacts: bool,
@@ -72,18 +75,32 @@ pub struct BenchEnvArgs {
     pub substeps: Option<usize>,
     #[arg(long)]
     pub iters: Option<usize>,
+    /// Speculative joint limits in the actuators on/off (solver study).
+    #[arg(long)]
+    pub speculative_limits: Option<bool>,
     /// No robot–robot contacts (solver study).
     #[arg(long)]
     pub no_self_contacts: bool,
+    /// Instead of timing: hold every action at +1, then at −1, for
+    /// `--steps` control steps and report how far joints pass their limits
+    /// (fraction of the range; solver study).
+    #[arg(long)]
+    pub overshoot: bool,
     #[arg(long)]
     pub json: bool,
 }
 
-fn params(substeps: Option<usize>, iters: Option<usize>, no_self: bool) -> PhysicsParams {
+fn params(
+    substeps: Option<usize>,
+    iters: Option<usize>,
+    spec: Option<bool>,
+    no_self: bool,
+) -> PhysicsParams {
     let d = PhysicsParams::default();
     PhysicsParams {
         substeps: substeps.unwrap_or(d.substeps).max(1),
         solver_iterations: iters.unwrap_or(d.solver_iterations).max(1),
+        speculative_limits: spec.unwrap_or(d.speculative_limits),
         self_contacts: !no_self,
     }
 }
@@ -99,6 +116,7 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
             no_terminate,
             substeps,
             iters,
+            speculative_limits,
             no_self_contacts,
             reset_noise,
             json,
@@ -108,7 +126,12 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
             let loaded = Robot::load(&robot)?;
             let t = &loaded.template;
             let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let mut env = Env::new(t, task, params(substeps, iters, no_self_contacts), &mut rng);
+            let mut env = Env::new(
+                t,
+                task,
+                params(substeps, iters, speculative_limits, no_self_contacts),
+                &mut rng,
+            );
             if let Some(c) = reset_noise {
                 if !(c >= 0.0 && c.is_finite()) {
                     bail!("--reset-noise must be finite and ≥ 0");
@@ -179,7 +202,15 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
         .build()
         .context("building the rayon pool")?;
     let num_envs = (files.len() * a.envs_per_robot).max(a.threads);
-    let p = params(a.substeps, a.iters, a.no_self_contacts);
+    let p = params(
+        a.substeps,
+        a.iters,
+        a.speculative_limits,
+        a.no_self_contacts,
+    );
+    if a.overshoot {
+        return pool.install(|| run_overshoot(a, &files, p));
+    }
     let (steps_per_s, total, cpu_s, unstable) =
         pool.install(|| -> Result<(f64, usize, Option<f64>, u64)> {
             let mut venv = VecEnv::with_params(&files, a.task, num_envs, 0, p)?;
@@ -224,7 +255,7 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
                 // env steps per CPU-second: robust to other load on the machine
                 "per_cpu_s": cpu_s.map(|c| total as f64 / c),
                 "unstable_episodes": unstable,
-                "params": {"substeps": p.substeps, "solver_iterations": p.solver_iterations, "self_contacts": p.self_contacts},
+                "params": {"substeps": p.substeps, "solver_iterations": p.solver_iterations, "speculative_limits": p.speculative_limits, "self_contacts": p.self_contacts},
             })
         );
     } else {
@@ -236,6 +267,55 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
             per_core
         );
     }
+    Ok(())
+}
+
+/// Joint-limit overshoot under full torque: one env per robot, every action
+/// +1 then −1 for `a.steps` steps from a fresh reset; the rescaled joint
+/// angle (0 … 1 within the range) is read from the observation, so an
+/// overshoot is `max(q − 1, −q)` as a fraction of the range.
+fn run_overshoot(a: &BenchEnvArgs, files: &[PathBuf], p: PhysicsParams) -> Result<()> {
+    use super::layout::{ACT_SLOTS, JOINTS_PER_LIMB, JOINT_FEATS, LIMB_FEATS, MAX_LIMBS};
+    use super::observation::{F_JOINT, J_GEAR, J_QPOS};
+    let mut per_robot = vec![0.0f32; files.len()];
+    for sign in [1.0f32, -1.0] {
+        let mut venv = VecEnv::with_params(files, a.task, files.len(), 0, p)?;
+        venv.assign_robots_round_robin();
+        let actions = vec![sign; files.len() * ACT_SLOTS];
+        for _ in 0..a.steps {
+            venv.step(&actions);
+            let obs = venv.obs().obs;
+            for (e, worst) in per_robot.iter_mut().enumerate() {
+                for b in 1..MAX_LIMBS {
+                    for j in 0..JOINTS_PER_LIMB {
+                        let at =
+                            e * MAX_LIMBS * LIMB_FEATS + b * LIMB_FEATS + F_JOINT + j * JOINT_FEATS;
+                        if obs[at + J_GEAR] > 0.0 {
+                            let q = obs[at + J_QPOS];
+                            *worst = worst.max(q - 1.0).max(-q);
+                        }
+                    }
+                }
+            }
+        }
+    }
+    let mut sorted = per_robot.clone();
+    sorted.sort_by(|x, y| x.total_cmp(y));
+    let median = sorted[sorted.len() / 2];
+    let over = |t: f32| per_robot.iter().filter(|&&x| x > t).count();
+    println!(
+        "{}",
+        serde_json::json!({
+            "robots": files.len(),
+            "steps": a.steps,
+            "max_overshoot": sorted.last(),
+            "median_robot_overshoot": median,
+            "robots_over_5pct": over(0.05),
+            "robots_over_10pct": over(0.10),
+            "per_robot": per_robot,
+            "params": {"substeps": p.substeps, "solver_iterations": p.solver_iterations, "speculative_limits": p.speculative_limits, "self_contacts": p.self_contacts},
+        })
+    );
     Ok(())
 }
 

@@ -10,8 +10,10 @@
 //! damping there, and two-hinge limbs chain through massless intermediate
 //! bodies, which an impulse solver cannot carry (not measured).
 //! Solver iterations / substeps were measured (`PhysicsParams::default`).
-//! Joint limits are rapier's multibody limits (MuJoCo's are soft,
-//! solimplimit "0 0.99 0.01"; both overshoot briefly under full gear).
+//! Joint limits are rapier's multibody limits plus a speculative limit in
+//! the actuator torque (`Sim::limit_torque`: rapier's only engage once a
+//! joint is past them); MuJoCo's are soft (solimplimit "0 0.99 0.01"), and
+//! both overshoot briefly under full gear, by similar amounts.
 //! Self contacts as in MuJoCo (the files disable filterparent, so parent and
 //! child collide), but frictionless (`SELF_CONTACT_FRICTION`).
 //! Actuators apply `gear × clip(a, −1, 1)` as an explicit generalized force:
@@ -40,6 +42,10 @@ pub struct PhysicsParams {
     pub substeps: usize,
     /// rapier's `num_solver_iterations` (its internal substeps) per step.
     pub solver_iterations: usize,
+    /// Speculative joint limits in the actuators (`Sim::step`): a torque
+    /// that would carry a joint past a limit within this step is cut to
+    /// what lands it on the limit.
+    pub speculative_limits: bool,
     /// Collide robot bodies with each other (MuJoCo does, parent–child
     /// included: the UNIMAL files disable filterparent). Off is ~1.4×
     /// faster but the drops match MuJoCo less often (14/20 vs 17/20).
@@ -47,20 +53,32 @@ pub struct PhysicsParams {
 }
 
 impl Default for PhysicsParams {
-    /// Measured (zero-action drop after 200 control steps vs MuJoCo from the
-    /// rest pose; random-action stability; joint limits under full torque):
-    /// one rapier step of 0.02 s is stable (0 unstable episodes over the 100
-    /// training robots × 1000 random steps). 1 solver iteration: drops
-    /// within 0.1 m of MuJoCo for 17/20 (89/100) robots, but a limit hit at
-    /// full gear overshoots by up to 37 % of the range before settling
-    /// (MuJoCo's soft limits: ≤ 7 %). 2 iterations: 20/20 drops, overshoot
-    /// ≤ 2 % (17 % in one case), at ~1.5× the cost (the multibody mass
-    /// matrix is rebuilt every iteration). 4 iterations or 4 substeps: limits
-    /// within 0.6 %, drops no better, 2–4× the cost. Default: 2.
+    /// Measured on the 100 training robots (zero-action drop after 200
+    /// control steps vs MuJoCo from the rest pose; random actions; full
+    /// torque ±1 held for 50 steps, overshoot = how far a joint passes its
+    /// range, as a fraction of it, `bench env --overshoot`; MuJoCo by
+    /// `scripts/bench_mujoco.py --overshoot`):
+    ///
+    /// | solver | drops ≤ 0.1 m (20 / 100) | overshoot median / max robot | speed vs MuJoCo (release, 1 thread) |
+    /// |---|---|---|---|
+    /// | MuJoCo 0.005 × 4 (soft limits) | — | 12.7 % / 41 % | 1 |
+    /// | 1 iteration | 17 / 89 | 40 % / 70 % | ~1.5× |
+    /// | 1 iteration + speculative limits (default) | 17 / 89 | 8.8 % / 42 % | ~1.4× |
+    /// | 2 iterations | 20 / 96 | 15 % / 30 % | ~0.75× |
+    /// | 4 iterations | — | 6 % / 11 % | ~0.4× |
+    ///
+    /// One rapier step of 0.02 s is stable (0 unstable episodes over the
+    /// 100 robots × 1000 random steps). Each solver iteration rebuilds and
+    /// factors every multibody's dense mass matrix (~60 % of a step), so
+    /// iterations cost almost linearly; speculative limits (`Sim::step`)
+    /// bring one iteration's overshoot to MuJoCo's for free. Using 2
+    /// iterations only on steps that near a limit was no cheaper: under
+    /// random actions nearly every step does.
     fn default() -> Self {
         Self {
             substeps: 1,
-            solver_iterations: 2,
+            solver_iterations: 1,
+            speculative_limits: true,
             self_contacts: true,
         }
     }
@@ -84,6 +102,11 @@ pub struct ActuatedJoint {
     pub dof: usize,
     /// Index of the MJCF body (file order, torso = 0) that this joint moves.
     pub body_index: usize,
+    /// The hinge's limits (rad, rapier coordinates), if limited.
+    pub limits: Option<[f32; 2]>,
+    /// `diag(M⁻¹)` of this DoF at the rest pose (armature included): a
+    /// rough torque → acceleration factor for predicting limit hits.
+    pub inv_inertia: f32,
 }
 
 /// The rapier state of one robot plus whatever static geometry the task adds.
@@ -250,7 +273,18 @@ impl RobotTemplate {
             }
             let body_index = owners[l2]
                 .with_context(|| format!("{}: joint of `{name}` has no body", path.display()))?;
+            let limits = link
+                .joint()
+                .data
+                .limit_axes
+                .contains(JointAxesMask::ANG_X)
+                .then(|| {
+                    let l = link.joint().data.limits[3];
+                    [l.min, l.max]
+                });
             actuators.push(ActuatedJoint {
+                limits,
+                inv_inertia: 0.0,
                 name: jname.unwrap_or_else(|| name.clone()),
                 gear,
                 parent: handles.joints[ji].link1,
@@ -261,6 +295,15 @@ impl RobotTemplate {
                 body_index,
             });
             let _ = l1;
+        }
+        if let Some(link) = world.multibody_joints.rigid_body_link(body_handles[0]) {
+            let mbi = link.multibody;
+            if let Some(mb) = world.multibody_joints.get_multibody_mut(mbi) {
+                let inv = mb.dof_inverse_inertia(&world.bodies);
+                for a in &mut actuators {
+                    a.inv_inertia = inv.get(a.dof).copied().unwrap_or(0.0);
+                }
+            }
         }
         Ok(Self {
             path: path.to_path_buf(),
@@ -325,6 +368,7 @@ pub struct Sim {
     ccd: CCDSolver,
     soft: SoftBodySet,
     params: IntegrationParameters,
+    speculative_limits: bool,
     substeps: usize,
     self_contacts: bool,
     gravity: Vector,
@@ -347,6 +391,7 @@ impl Sim {
             ccd: CCDSolver::new(),
             soft: SoftBodySet::new(),
             params,
+            speculative_limits: p.speculative_limits,
             substeps: p.substeps,
             self_contacts: p.self_contacts,
             gravity: template.gravity,
@@ -390,10 +435,17 @@ impl Sim {
             w.bodies[a.parent].reset_torques(false);
         }
         for (a, &t) in template.actuators.iter().zip(torques) {
+            let t = if self.speculative_limits {
+                self.limit_torque(a, t)
+            } else {
+                t
+            };
+            let w = &mut self.world;
             let axis = *w.bodies[a.child].rotation() * a.axis_in_child;
             w.bodies[a.child].add_torque(axis * t, false);
             w.bodies[a.parent].add_torque(-axis * t, false);
         }
+        let w = &mut self.world;
         for _ in 0..self.substeps {
             self.pipeline.step(
                 self.gravity,
@@ -414,6 +466,39 @@ impl Sim {
                 },
                 &(),
             );
+        }
+    }
+
+    /// The actuator torque with a speculative limit folded in. rapier's
+    /// multibody limits only engage once a joint is past them, so at one
+    /// 0.02 s step a joint driven into a limit overshoots by the whole
+    /// step's travel. A limit's reaction is a generalized force on the same
+    /// DoF as the motor (equal and opposite on parent and child), so when
+    /// the predicted angle `q + v·dt + τ·m⁻¹·dt²` (semi-implicit Euler, m⁻¹
+    /// the DoF's `diag(M⁻¹)` at rest) passes a limit, the torque is cut to
+    /// the one that lands the joint on it (negative when it must brake).
+    /// A joint already past a limit is left to rapier's limit.
+    fn limit_torque(&self, a: &ActuatedJoint, t: f32) -> f32 {
+        let Some([lo, hi]) = a.limits else {
+            return t;
+        };
+        if a.inv_inertia <= 0.0 {
+            return t;
+        }
+        let dt = CONTROL_DT;
+        let (q, v) = self.joint_state(a);
+        if !(lo..=hi).contains(&q) {
+            return t;
+        }
+        let coast = q + v * dt;
+        let per_torque = a.inv_inertia * dt * dt;
+        let pred = coast + t * per_torque;
+        if pred > hi {
+            t.min((hi - coast) / per_torque)
+        } else if pred < lo {
+            t.max((lo - coast) / per_torque)
+        } else {
+            t
         }
     }
 
@@ -523,5 +608,82 @@ impl Sim {
                 || v.length() > 1.0e3
                 || w.length() > 1.0e4
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A torso and one limb on a ±30° hinge at full gear 300: light enough
+    /// that one 0.02 s step carries it well past its limit.
+    const ONE_LIMB: &str = r#"<mujoco model="unimal">
+  <compiler angle="degree"/>
+  <option timestep=".005"><flag filterparent="disable"/></option>
+  <worldbody>
+    <body name="torso/0" pos="0 0 1">
+      <joint name="root" type="free" limited="false" damping="0" armature="0" stiffness="0"/>
+      <geom name="torso/0" type="sphere" size="0.1" density="1000"/>
+      <body name="limb/1" pos="0 0 -0.1">
+        <joint name="limbx/1" type="hinge" axis="1 0 0" pos="0 0 0" range="-30 30"
+               limited="true" damping="0.2" stiffness="1" armature="0.01"/>
+        <geom name="limb/1" type="capsule" fromto="0 0 0 0 0 -0.3" size="0.05" density="500"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="limbx/1" gear="300" ctrlrange="-1 1" ctrllimited="true"/></actuator>
+</mujoco>"#;
+
+    /// (largest overshoot past the upper limit as a fraction of the range,
+    /// largest angle reached) under full torque for 25 steps.
+    fn full_torque(speculative_limits: bool) -> (f32, f32) {
+        let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
+        let a = &t.actuators[0];
+        let [lo, hi] = a.limits.expect("the hinge is limited");
+        assert!((hi - 30f32.to_radians()).abs() < 1e-4 && (lo + hi).abs() < 1e-4);
+        assert!(a.inv_inertia > 0.0);
+        let p = PhysicsParams {
+            solver_iterations: 1,
+            speculative_limits,
+            ..PhysicsParams::default()
+        };
+        let mut sim = Sim::new(&t, p);
+        let mut max_q = f32::MIN;
+        for _ in 0..25 {
+            sim.step(&t, &[a.gear]);
+            max_q = max_q.max(sim.joint_state(a).0);
+        }
+        assert!(!sim.is_unstable(&t));
+        ((max_q - hi).max(0.0) / (hi - lo), max_q)
+    }
+
+    #[test]
+    fn speculative_limits_cut_the_overshoot_of_one_step_and_still_reach_the_limit() {
+        let (plain, _) = full_torque(false);
+        let (spec, reached) = full_torque(true);
+        let hi = 30f32.to_radians();
+        // Without them the whole step's travel is overshoot.
+        assert!(plain > 0.1, "plain overshoot {plain}");
+        assert!(spec < 0.5 * plain, "speculative {spec} vs plain {plain}");
+        // The joint is not held short of the limit.
+        assert!(reached > hi - 0.05 * 2.0 * hi, "reached {reached} of {hi}");
+    }
+
+    #[test]
+    fn speculative_limits_leave_torques_away_from_limits_alone() {
+        let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
+        let sim = Sim::new(&t, PhysicsParams::default());
+        let a = &t.actuators[0];
+        // At rest (q = 0, v = 0) a small torque cannot reach ±30° in a step.
+        let small = 0.01 * a.gear;
+        assert_eq!(sim.limit_torque(a, small), small);
+        assert_eq!(sim.limit_torque(a, -small), -small);
+        // Full gear would: it is cut to the torque landing on the limit.
+        let cut = sim.limit_torque(a, a.gear);
+        let land = 30f32.to_radians() / (a.inv_inertia * CONTROL_DT * CONTROL_DT);
+        assert!(
+            cut < a.gear && (cut - land).abs() < 1e-3 * land,
+            "{cut} vs {land}"
+        );
     }
 }
