@@ -609,6 +609,152 @@ impl Sim {
                 || w.length() > 1.0e4
         })
     }
+
+    /// Every robot body's (centre-of-mass linear, angular) velocity in the
+    /// world frame, `template.body_handles` order, computed from the
+    /// multibody's generalized velocities as rapier's own velocity update
+    /// does. Why not `RigidBody::linvel/angvel`: rapier refreshes those from
+    /// the generalized velocities only at the start of its next step, so
+    /// right after a step they lag by a solver substep (they miss the last
+    /// contact and joint-limit solve) and disagree with the joint velocities.
+    pub fn body_velocities(&self, template: &RobotTemplate, out: &mut Vec<(Vector, Vector)>) {
+        out.clear();
+        let mbs = &self.world.multibody_joints;
+        let bodies = &self.world.bodies;
+        let links = mbs
+            .rigid_body_link(template.torso())
+            .and_then(|id| mbs.get_multibody(id.multibody));
+        let Some(mb) = links else {
+            out.extend(
+                template
+                    .body_handles
+                    .iter()
+                    .map(|&h| (bodies[h].linvel(), bodies[h].angvel())),
+            );
+            return;
+        };
+        let gv = mb.generalized_velocity();
+        let mut vel: Vec<RigidBodyVelocity<Real>> = Vec::with_capacity(mb.num_links());
+        for i in 0..mb.num_links() {
+            let link = mb.link(i).expect("link index in range");
+            let jv = link
+                .joint()
+                .jacobian_mul_coordinates(&gv.as_slice()[link.assembly_id()..]);
+            let v = match link.parent_id() {
+                None => jv,
+                Some(p) => {
+                    // links are stored parents first
+                    let parent = mb.link(p).expect("parent link");
+                    let jv = jv.transformed(
+                        &(parent.local_to_world().rotation
+                            * link.joint().data.local_frame1.rotation),
+                    );
+                    let pv = vel[p];
+                    let com = bodies[link.rigid_body_handle()].center_of_mass();
+                    let pcom = bodies[parent.rigid_body_handle()].center_of_mass();
+                    let anchor =
+                        *link.local_to_world() * link.joint().data.local_frame2.translation;
+                    RigidBodyVelocity {
+                        linvel: pv.linvel
+                            + jv.linvel
+                            + pv.angvel.cross(com - pcom)
+                            + jv.angvel.cross(com - anchor),
+                        angvel: pv.angvel + jv.angvel,
+                    }
+                }
+            };
+            vel.push(v);
+        }
+        out.extend(
+            template
+                .body_handles
+                .iter()
+                .map(|&h| match mbs.rigid_body_link(h) {
+                    Some(id)
+                        if id.multibody
+                            == mbs.rigid_body_link(template.torso()).unwrap().multibody =>
+                    {
+                        (vel[id.id].linvel, vel[id.id].angvel)
+                    }
+                    _ => (bodies[h].linvel(), bodies[h].angvel()),
+                }),
+        );
+    }
+}
+
+/// A `Sim`'s carried state, borrowed for writing: every rapier set that
+/// lives from one step to the next (bodies, colliders, both joint sets,
+/// islands, the broad phase's BVH and pairs, the narrow phase's contact
+/// graph with its warm-start impulses) and the task's static colliders.
+#[derive(serde::Serialize)]
+struct SimStateRef<'a> {
+    bodies: &'a RigidBodySet,
+    colliders: &'a ColliderSet,
+    impulse_joints: &'a ImpulseJointSet,
+    multibody_joints: &'a MultibodyJointSet,
+    islands: &'a IslandManager,
+    broad_phase: &'a BroadPhaseBvh,
+    narrow_phase: &'a NarrowPhase,
+    soft: &'a SoftBodySet,
+    statics: &'a [ColliderHandle],
+    static_body: RigidBodyHandle,
+}
+
+/// The same fields, owned, for reading (bincode lays both out alike).
+#[derive(serde::Deserialize)]
+struct SimState {
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    soft: SoftBodySet,
+    statics: Vec<ColliderHandle>,
+    static_body: RigidBodyHandle,
+}
+
+impl Sim {
+    /// The carried state as bytes (bincode of rapier's serde forms). Not
+    /// in it: the pipeline and CCD solver (per-step workspaces; a restored
+    /// Sim gets fresh ones) and what `Sim::new` derives from the template
+    /// and `PhysicsParams` (integration parameters, gravity).
+    pub fn snapshot(&self) -> Result<Vec<u8>> {
+        let w = &self.world;
+        bincode::serialize(&SimStateRef {
+            bodies: &w.bodies,
+            colliders: &w.colliders,
+            impulse_joints: &w.impulse_joints,
+            multibody_joints: &w.multibody_joints,
+            islands: &w.islands,
+            broad_phase: &w.broad_phase,
+            narrow_phase: &w.narrow_phase,
+            soft: &self.soft,
+            statics: &self.statics,
+            static_body: self.static_body,
+        })
+        .context("serialising a rapier world")
+    }
+
+    /// A Sim of `template` with `p` in the state `snapshot` wrote.
+    pub fn from_snapshot(template: &RobotTemplate, p: PhysicsParams, bytes: &[u8]) -> Result<Self> {
+        let s: SimState = bincode::deserialize(bytes).context("reading a saved rapier world")?;
+        let mut sim = Sim::new(template, p);
+        sim.world = World {
+            bodies: s.bodies,
+            colliders: s.colliders,
+            impulse_joints: s.impulse_joints,
+            multibody_joints: s.multibody_joints,
+            islands: s.islands,
+            broad_phase: s.broad_phase,
+            narrow_phase: s.narrow_phase,
+        };
+        sim.soft = s.soft;
+        sim.statics = s.statics;
+        sim.static_body = s.static_body;
+        Ok(sim)
+    }
 }
 
 #[cfg(test)]
