@@ -635,7 +635,7 @@ impl VecEnv {
 }
 
 /// Version of the bytes `VecEnv::snapshot` writes.
-pub const SNAPSHOT_FORMAT: u32 = 1;
+pub const SNAPSHOT_FORMAT: u32 = 2;
 
 /// A ChaCha8 stream exactly: seed, stream and position.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -692,7 +692,7 @@ struct VecEnvState {
     format: u32,
     task: String,
     /// substeps, solver iterations, self contacts (must match on restore).
-    params: (usize, usize, bool),
+    params: (usize, usize, bool, bool),
     robot_names: Vec<String>,
     weights: Vec<f64>,
     unstable_episodes: u64,
@@ -745,7 +745,12 @@ impl VecEnv {
         bincode::serialize(&VecEnvState {
             format: SNAPSHOT_FORMAT,
             task: format!("{:?}", self.task),
-            params: (p.substeps, p.solver_iterations, p.self_contacts),
+            params: (
+                p.substeps,
+                p.solver_iterations,
+                p.speculative_limits,
+                p.self_contacts,
+            ),
             robot_names: self.robot_names(),
             weights: self.weights.clone(),
             unstable_episodes: self.unstable_episodes,
@@ -775,11 +780,18 @@ impl VecEnv {
             bail!("saved environments ran task {}, these run {task}", s.task);
         }
         let p = self.params;
-        if s.params != (p.substeps, p.solver_iterations, p.self_contacts) {
+        if s.params
+            != (
+                p.substeps,
+                p.solver_iterations,
+                p.speculative_limits,
+                p.self_contacts,
+            )
+        {
             bail!(
-                "saved environments used physics (substeps, solver iterations, self contacts) {:?}, these use {:?}",
+                "saved environments used physics (substeps, solver iterations, speculative limits, self contacts) {:?}, these use {:?}",
                 s.params,
-                (p.substeps, p.solver_iterations, p.self_contacts)
+                (p.substeps, p.solver_iterations, p.speculative_limits, p.self_contacts)
             );
         }
         if s.robot_names != self.robot_names() {
