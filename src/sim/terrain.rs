@@ -98,16 +98,26 @@ impl HeightGrid {
     }
 }
 
-/// Metamorph's variable terrain: a 6 m flat start, then flat pieces of
-/// 2–6 m alternating with hills (0.6–1.2 m over 8 or 16 m), stairs (8 steps
-/// of 0.2 m up then 8 down, over 24 or 32 m) and rugged squares (triangle
-/// waves clipped at 0.2–0.3 m, over 8 or 16 m), up to the far end.
+/// Metamorph's variable terrain (`envs/modules/terrain.py`, default
+/// `cfg.TERRAIN`): a 6 m flat start, then flat pieces alternating with an
+/// obstacle drawn uniformly from the three kinds, up to the far end.
+/// Metamorph's ranges are half lengths drawn from a discrete grid:
+/// - flat pieces of 2, 4 or 6 m (`FLAT_LENGTH_RANGE` [1, 3, 1]);
+/// - `curve_slope`: one sine hump `h·sin(π u)` across the corridor, h in
+///   0.6, 0.7, …, 1.2 m (`CURVE_HEIGHT_RANGE`), over 8 or 16 m;
+/// - `steps`: `NUM_STEPS` 8 units of 0.2 m steps, up three then down three
+///   (levels 0, 0.2, 0.4, 0.6, 0.6, 0.4, 0.2, 0: the top is two units long),
+///   over 24 or 32 m (`STEP_LENGTH_RANGE` [12, 16, 4]);
+/// - `rugged_square`: bands across the corridor 1.0–1.9 m wide (10–19 cells
+///   of 0.1 m), each a triangle wave along x from 0 to 2 with 5 or 7.5
+///   periods over the segment, clipped at 0.2 or 0.3 m
+///   (`RUGGED_SQUARE_CLIP_RANGE`): plateaus with narrow grooves, over 8 or 16 m.
 pub fn variable_terrain<R: Rng>(rng: &mut R) -> HeightGrid {
     let mut g = HeightGrid::flat(-VT_BEHIND, -VT_WIDTH / 2.0, VT_LENGTH, VT_WIDTH);
     let end = g.x1();
     let mut x = g.x0 + VT_FLAT_START;
     loop {
-        x += rng.gen_range(2.0f32..=6.0);
+        x += [2.0f32, 4.0, 6.0][rng.gen_range(0..3)];
         let kind = rng.gen_range(0..3);
         let len = match kind {
             0 | 2 => [8.0f32, 16.0][rng.gen_range(0..2)],
@@ -116,51 +126,43 @@ pub fn variable_terrain<R: Rng>(rng: &mut R) -> HeightGrid {
         if x + len > end - 1.0 {
             break;
         }
-        let (x_start, ny, y0) = (x, g.ny, g.y0);
+        let (x_start, ny) = (x, g.ny);
         let ix0 = ((x_start - g.x0) / CELL).ceil() as usize;
         let ix1 = (((x_start + len) - g.x0) / CELL).floor() as usize;
+        let cols = ix0..=ix1.min(g.nx - 1);
+        // position of column ix inside the segment, in [0, 1]
+        let u_of = |ix: usize| ((g.x0 + ix as f32 * CELL - x_start) / len).clamp(0.0, 1.0);
         match kind {
             0 => {
-                // A smooth hill across the corridor.
-                let h = rng.gen_range(0.6f32..=1.2);
-                for ix in ix0..=ix1.min(g.nx - 1) {
-                    let u = (g.x0 + ix as f32 * CELL - x_start) / len;
-                    let s = (std::f32::consts::PI * u).sin();
-                    for iy in 0..ny {
-                        g.heights[ix * ny + iy] = h * s * s;
-                    }
+                let h = 0.1 * rng.gen_range(6..=12) as f32;
+                for ix in cols {
+                    let z = (h * (std::f32::consts::PI * u_of(ix)).sin()).max(0.0);
+                    g.heights[ix * ny..(ix + 1) * ny].fill(z);
                 }
             }
             1 => {
-                // 8 steps of 0.2 m up, then 8 down.
-                let step_len = len / 16.0;
-                for ix in ix0..=ix1.min(g.nx - 1) {
-                    let u = g.x0 + ix as f32 * CELL - x_start;
-                    let k = ((u / step_len).floor() as i32).clamp(0, 15);
-                    let level = if k < 8 { k + 1 } else { 16 - k };
-                    let h = 0.2 * level as f32;
-                    for iy in 0..ny {
-                        g.heights[ix * ny + iy] = h;
-                    }
+                const LEVELS: [f32; 8] = [0.0, 0.2, 0.4, 0.6, 0.6, 0.4, 0.2, 0.0];
+                for ix in cols {
+                    let k = ((u_of(ix) * 8.0).floor() as usize).min(7);
+                    g.heights[ix * ny..(ix + 1) * ny].fill(LEVELS[k]);
                 }
             }
             _ => {
-                // Rugged squares: the sum of two triangle waves (period 1 m)
-                // clipped at a random level.
-                let clip = rng.gen_range(0.2f32..=0.3);
-                let amp = 0.4f32;
-                let period = 1.0f32;
-                let tri = |v: f32| {
-                    let p = (v / period).rem_euclid(1.0);
-                    1.0 - (2.0 * p - 1.0).abs()
-                };
-                for ix in ix0..=ix1.min(g.nx - 1) {
-                    let xw = g.x0 + ix as f32 * CELL - x_start;
-                    for iy in 0..ny {
-                        let yw = y0 + iy as f32 * CELL;
-                        let h = 0.5 * amp * (tri(xw) + tri(yw));
-                        g.heights[ix * ny + iy] = h.min(clip);
+                let mut iy = 0;
+                while iy < ny {
+                    let width = rng.gen_range(10..20usize);
+                    let half_periods = [10.0f32, 15.0][rng.gen_range(0..2)];
+                    let clip = [0.2f32, 0.3][rng.gen_range(0..2)];
+                    for ix in cols.clone() {
+                        // scipy's sawtooth(t, 0.5) + 1 over t in [0, half_periods·π]
+                        let t = u_of(ix) * half_periods / 2.0;
+                        let p = t.rem_euclid(1.0);
+                        let z = (2.0 - (4.0 * p - 2.0).abs()).min(clip);
+                        for y in iy..(iy + width).min(ny) {
+                            g.heights[ix * ny + y] = z;
+                        }
                     }
+                    iy += width;
                 }
             }
         }
@@ -345,9 +347,44 @@ mod tests {
             assert_eq!(g.height_at(x, 0.0), 0.0);
         }
         let max = g.heights.iter().cloned().fold(0.0f32, f32::max);
-        assert!(max > 0.19 && max <= 1.61, "max height {max}");
+        assert!(max > 0.19 && max <= 1.2001, "max height {max}");
         let g2 = variable_terrain(&mut rng);
         assert_ne!(g.heights, g2.heights, "regenerated terrain must differ");
+    }
+
+    #[test]
+    fn variable_terrain_profiles_are_metamorphs() {
+        // Over many corridors: every height is a hill (≤ 1.2 m), a step level
+        // (a multiple of 0.2 up to 0.6) or a rugged value (≤ 0.3); steps
+        // reach 0.6 m, never more; rugged bands sit mostly on their clip level.
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let (mut saw_top_step, mut plateau, mut rugged) = (false, 0usize, 0usize);
+        for _ in 0..20 {
+            let g = variable_terrain(&mut rng);
+            for ix in 0..g.nx {
+                let col = &g.heights[ix * g.ny..(ix + 1) * g.ny];
+                assert!(col.iter().all(|&h| (0.0..=1.2001).contains(&h)));
+                let varies = col.iter().any(|&h| (h - col[0]).abs() > 1e-6);
+                if varies {
+                    // only rugged squares vary across the corridor
+                    for &h in col {
+                        assert!(h <= 0.3001, "rugged height {h}");
+                        rugged += 1;
+                        if (h - 0.2).abs() < 1e-6 || (h - 0.3).abs() < 1e-6 {
+                            plateau += 1;
+                        }
+                    }
+                } else if (col[0] - 0.6).abs() < 1e-6 {
+                    saw_top_step = true;
+                }
+            }
+        }
+        assert!(saw_top_step, "no 0.6 m step top seen");
+        assert!(rugged > 0, "no rugged square seen");
+        assert!(
+            plateau as f64 > 0.7 * rugged as f64,
+            "rugged squares: {plateau} of {rugged} cells on the clip level"
+        );
     }
 
     #[test]
