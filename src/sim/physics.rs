@@ -621,10 +621,8 @@ impl Sim {
         out.clear();
         let mbs = &self.world.multibody_joints;
         let bodies = &self.world.bodies;
-        let links = mbs
-            .rigid_body_link(template.torso())
-            .and_then(|id| mbs.get_multibody(id.multibody));
-        let Some(mb) = links else {
+        let robot = mbs.rigid_body_link(template.torso()).map(|id| id.multibody);
+        let Some(mb) = robot.and_then(|m| mbs.get_multibody(m)) else {
             out.extend(
                 template
                     .body_handles
@@ -670,10 +668,7 @@ impl Sim {
                 .body_handles
                 .iter()
                 .map(|&h| match mbs.rigid_body_link(h) {
-                    Some(id)
-                        if id.multibody
-                            == mbs.rigid_body_link(template.torso()).unwrap().multibody =>
-                    {
+                    Some(id) if Some(id.multibody) == robot => {
                         (vel[id.id].linvel, vel[id.id].angvel)
                     }
                     _ => (bodies[h].linvel(), bodies[h].angvel()),
