@@ -80,20 +80,12 @@ fn eval_on<B: Backend, F: EnvFactory>(
     o: &EvalOptions,
     factory: &F,
 ) -> Result<EvalReport> {
-    let (model, ck) = ActorCritic::<B>::load(b, path)?;
-    let robots = if o.robots.is_empty() {
-        run_robots(&ck)?
-    } else {
-        list_robots(&o.robots)?
-    };
-    let task = match &o.task {
-        Some(t) => t.clone(),
-        None => ck
-            .meta(META_TASK)
-            .map(str::to_string)
-            .with_context(|| format!("{}: no task in the metadata; give --task", ck.origin()))?,
-    };
-    let state = state_io::load_state(&ck)?;
+    let EvalSetup {
+        model,
+        robots,
+        task,
+        obs_norm,
+    } = load_eval_setup(b, path, &o.robots, o.task.as_deref())?;
     let mut policy = DevicePolicy::new(b, model);
     let mut rows = Vec::new();
     for (k, r) in robots.iter().enumerate() {
@@ -103,7 +95,7 @@ fn eval_on<B: Backend, F: EnvFactory>(
             o.episodes,
             o.seed.wrapping_add(k as u64),
         )?;
-        let rets = episode_returns(env, &mut policy, &state.obs_norm)?;
+        let rets = episode_returns(env, &mut policy, &obs_norm)?;
         let n = rets.len() as f64;
         let mean = rets.iter().sum::<f64>() / n;
         let std = (rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
@@ -118,6 +110,44 @@ fn eval_on<B: Backend, F: EnvFactory>(
     Ok(EvalReport {
         robots: rows,
         mean_return,
+    })
+}
+
+/// What evaluating a pretrain checkpoint needs: its policy on the device,
+/// the robots and task (the run's own unless given) and the observation
+/// normaliser frozen in it.
+pub struct EvalSetup<B: Backend> {
+    pub model: ActorCritic<B>,
+    pub robots: Vec<PathBuf>,
+    pub task: String,
+    pub obs_norm: crate::rl::normalizer::ObsNormalizer,
+}
+
+pub fn load_eval_setup<B: Backend>(
+    b: &B,
+    path: &Path,
+    robots: &[PathBuf],
+    task: Option<&str>,
+) -> Result<EvalSetup<B>> {
+    let (model, ck) = ActorCritic::<B>::load(b, path)?;
+    let robots = if robots.is_empty() {
+        run_robots(&ck)?
+    } else {
+        list_robots(robots)?
+    };
+    let task = match task {
+        Some(t) => t.to_string(),
+        None => ck
+            .meta(META_TASK)
+            .map(str::to_string)
+            .with_context(|| format!("{}: no task in the metadata; give --task", ck.origin()))?,
+    };
+    let obs_norm = state_io::load_state(&ck)?.obs_norm;
+    Ok(EvalSetup {
+        model,
+        robots,
+        task,
+        obs_norm,
     })
 }
 

@@ -3,14 +3,10 @@
 //! gait can be inspected or replayed open loop in another simulator
 //! (scripts/replay_mujoco.py does that in MuJoCo).
 
-use super::checkpoint::Checkpoint;
-use super::eval::{resolve_checkpoint, run_robots};
-use super::pretrain::{list_robots, META_TASK};
+use super::eval::{load_eval_setup, resolve_checkpoint, EvalSetup};
 use crate::device::{Backend, DeviceArg};
-use crate::model::ActorCritic;
 use crate::rl::device_policy::DevicePolicy;
 use crate::rl::env_api::{ObsBatch, PolicyApi};
-use crate::rl::state_io;
 use crate::sim::task::TaskKind;
 use crate::sim::vec_env::VecEnv;
 use anyhow::{Context, Result};
@@ -78,20 +74,12 @@ pub fn trace(o: &TraceOptions) -> Result<Vec<EpisodeTrace>> {
 }
 
 fn trace_on<B: Backend>(b: &B, path: &Path, o: &TraceOptions) -> Result<Vec<EpisodeTrace>> {
-    let (model, ck): (_, Checkpoint) = ActorCritic::<B>::load(b, path)?;
-    let robots = if o.robots.is_empty() {
-        run_robots(&ck)?
-    } else {
-        list_robots(&o.robots)?
-    };
-    let task = match &o.task {
-        Some(t) => t.clone(),
-        None => ck
-            .meta(META_TASK)
-            .map(str::to_string)
-            .with_context(|| format!("{}: no task in the metadata; give --task", ck.origin()))?,
-    };
-    let state = state_io::load_state(&ck)?;
+    let EvalSetup {
+        model,
+        robots,
+        task,
+        obs_norm,
+    } = load_eval_setup(b, path, &o.robots, o.task.as_deref())?;
     let mut policy = DevicePolicy::new(b, model);
     let mut out = Vec::new();
     for (k, file) in robots.iter().enumerate() {
@@ -106,7 +94,7 @@ fn trace_on<B: Backend>(b: &B, path: &Path, o: &TraceOptions) -> Result<Vec<Epis
             file,
             &task,
             &mut policy,
-            &state.obs_norm,
+            &obs_norm,
         )?);
     }
     Ok(out)
