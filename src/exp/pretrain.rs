@@ -335,6 +335,22 @@ fn save_checkpoint<B: Backend>(
     ck.save(path)
 }
 
+/// A checkpoint of the run in progress: the model, PPO's state and the
+/// environments' state with PPO's pending observation.
+fn save_training_checkpoint<B: Backend, E: VecEnvApi>(
+    b: &B,
+    ppo: &Ppo<E, DevicePolicy<'_, B>>,
+    cfg: &Config,
+    robots: &[PathBuf],
+    path: &Path,
+) -> Result<()> {
+    let side = EnvSide {
+        env: ppo.env.save_state()?,
+        pending_obs: ppo.pending_obs(),
+    };
+    save_checkpoint(b, &ppo.policy.model, &ppo.state, side, cfg, robots, path)
+}
+
 fn train<B: Backend, F: EnvFactory>(
     b: &B,
     p: Plan,
@@ -459,19 +475,7 @@ fn train<B: Backend, F: EnvFactory>(
             wall_s: wall0 + t0.elapsed().as_secs_f64(),
         })?;
         if s.iteration % cfg.run.checkpoint_every == 0 && s.iteration < iterations {
-            let side = EnvSide {
-                env: ppo.env.save_state()?,
-                pending_obs: ppo.pending_obs(),
-            };
-            save_checkpoint(
-                b,
-                &ppo.policy.model,
-                &ppo.state,
-                side,
-                &cfg,
-                &robots,
-                &layout.iter(s.iteration),
-            )?;
+            save_training_checkpoint(b, &ppo, &cfg, &robots, &layout.iter(s.iteration))?;
         }
         bar.set_position(s.iteration as u64);
         bar.set_message(format!(
@@ -483,19 +487,7 @@ fn train<B: Backend, F: EnvFactory>(
         last = Some(s);
     }
     bar.finish();
-    let side = EnvSide {
-        env: ppo.env.save_state()?,
-        pending_obs: ppo.pending_obs(),
-    };
-    save_checkpoint(
-        b,
-        &ppo.policy.model,
-        &ppo.state,
-        side,
-        &cfg,
-        &robots,
-        &layout.final_(),
-    )?;
+    save_training_checkpoint(b, &ppo, &cfg, &robots, &layout.final_())?;
     Ok(PretrainSummary {
         run: layout.root.clone(),
         config: cfg,
