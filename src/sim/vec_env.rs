@@ -168,6 +168,8 @@ struct Slot {
     bodies: Vec<BodyState>,
     qpos: Vec<f32>,
     qvel: Vec<f32>,
+    /// Scratch for the body velocities read each step (no per-step allocation).
+    vels: Vec<(rapier3d::prelude::Vector, rapier3d::prelude::Vector)>,
 }
 
 /// Mutable rows of one env in every batch buffer.
@@ -282,6 +284,7 @@ impl VecEnv {
                     bodies: vec![BodyState::default(); r.template.body_handles.len()],
                     qpos: vec![0.0; r.template.actuators.len()],
                     qvel: vec![0.0; r.template.actuators.len()],
+                    vels: Vec::new(),
                 }
             })
             .collect();
@@ -438,9 +441,8 @@ impl VecEnv {
     fn read_state(s: &mut Slot, robot: &Robot) {
         let t = &robot.template;
         // velocities from the joint state, not the lagging rigid-body copies
-        let mut vels = Vec::with_capacity(t.body_handles.len());
-        s.env.sim.body_velocities(t, &mut vels);
-        for ((b, &h), &(v, w)) in s.bodies.iter_mut().zip(&t.body_handles).zip(&vels) {
+        s.env.sim.body_velocities(t, &mut s.vels);
+        for ((b, &h), &(v, w)) in s.bodies.iter_mut().zip(&t.body_handles).zip(&s.vels) {
             let rb = &s.env.sim.world.bodies[h];
             let p = rb.translation();
             let q = *rb.rotation();
@@ -846,6 +848,7 @@ impl VecEnv {
                     bodies: vec![BodyState::default(); t.body_handles.len()],
                     qpos: vec![0.0; n],
                     qvel: vec![0.0; n],
+                    vels: Vec::new(),
                 })
             })
             .collect::<Result<Vec<_>>>()?;
