@@ -562,6 +562,10 @@ impl VecEnv {
             .zip(all.par_iter_mut())
             .zip(actions.par_chunks(ACT_SLOTS))
             .enumerate()
+            // One env per task: envs differ in cost (robot size, contacts),
+            // and rayon's default chunks leave a thread idle at the end of
+            // the step while the other finishes a chunk it cannot share.
+            .with_max_len(1)
             .map(|(i, ((s, rw), act))| {
                 let robot = &robots[s.robot];
                 for (a, &slot) in s.actions.iter_mut().zip(&robot.layout.actuator_slot) {
