@@ -13,7 +13,8 @@ The policy is the float64 PyTorch build of Metamorph's model in
 scripts/torch_metamorph.py, loaded from the checkpoint, with the
 checkpoint's observation normaliser; actions at the mean, as `eval`.
 The task is flat: reward torso dx / 0.02 s, the episode ends when the torso
-falls to half its initial height or after 1000 steps.
+falls to Metamorph's threshold (0.5 x (rest height - 0.2 m floor offset))
+or after 1000 steps. MuJoCo as Metamorph runs it (filterparent enabled).
 
     python3 scripts/eval_mujoco.py --checkpoint C.safetensors --trace T.json \
         [--episodes 4] [--seed 0] [--json]
@@ -31,7 +32,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from mj_common import FRAME_SKIP, load_with_floor  # noqa: E402
+from mj_common import FRAME_SKIP, fall_height, load_with_floor  # noqa: E402
 from torch_metamorph import load_torch_model  # noqa: E402
 
 CONTROL_DT = 0.02
@@ -123,7 +124,7 @@ def episode(ep, policy, norm, rng, first):
         nx = d.xpos[1][0]
         ret += (nx - x) / CONTROL_DT
         x = nx
-        if d.xpos[1][2] <= FALL_RATIO * z0 or not np.isfinite(d.qpos).all():
+        if d.xpos[1][2] <= fall_height(z0, FALL_RATIO) or not np.isfinite(d.qpos).all():
             return ret, t + 1, diff0
         obs = obs_of(d)
     return ret, EPISODE_STEPS, diff0

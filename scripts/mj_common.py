@@ -19,7 +19,21 @@ def robot_files(path, limit=None):
     return files[:limit] if limit else files
 
 
-def load_with_floor(xml_path):
+# Metamorph's `cfg.TERRAIN.FLOOR_OFFSET`: its fall threshold is
+# STAND_HEIGHT_RATIO x (torso rest height - FLOOR_OFFSET) (Agent.modify_xml_step).
+FLOOR_OFFSET = 0.2
+
+
+def fall_height(z0, ratio=0.5):
+    """Metamorph's fall threshold for a torso that starts at height z0."""
+    return ratio * (z0 - FLOOR_OFFSET)
+
+
+def load_with_floor(xml_path, filterparent=True):
+    """The robot as Metamorph simulates it: its loader re-enables filterparent
+    (metamorph/envs/modules/agent.py, modify_xml_attributes, with
+    cfg.XML.FILTER_PARENT = "enable"), which the files disable, so a limb and
+    its parent never collide. filterparent=False keeps the file's flag."""
     with open(xml_path) as f:
         xml = f.read()
     if "<worldbody>" not in xml:
@@ -27,4 +41,6 @@ def load_with_floor(xml_path):
     xml = xml.replace("<worldbody>", "<worldbody>" + FLOOR, 1)
     model = mujoco.MjModel.from_xml_string(xml)
     model.opt.timestep = TIMESTEP
+    if filterparent:
+        model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
     return model

@@ -12,7 +12,7 @@ first steps on is a physics artefact the policy found.
 
 Prints per episode: our and MuJoCo's torso x after 25, 50, 100, 200 and all
 steps, the mean forward speed (m/s) over the first 100 steps, and the
-number of steps MuJoCo's torso stays above the fall height (0.5 x initial).
+number of steps MuJoCo's torso stays above Metamorph's fall height (0.5 x (initial - 0.2)).
 """
 import argparse
 import json
@@ -23,7 +23,7 @@ import mujoco
 import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from mj_common import FRAME_SKIP, load_with_floor  # noqa: E402
+from mj_common import FRAME_SKIP, fall_height, load_with_floor  # noqa: E402
 
 CONTROL_DT = 0.02
 MARKS = [25, 50, 100, 200]
@@ -51,7 +51,7 @@ def replay(ep):
         mujoco.mj_forward(model, data)
         p = data.xpos[torso].copy()
         path.append(p)
-        if alive is None and p[2] <= 0.5 * z0:
+        if alive is None and p[2] <= fall_height(z0):
             alive = t + 1
     return np.array(path), (alive if alive is not None else len(ep["actions"]))
 

@@ -10,11 +10,12 @@ state, so the error says where the two simulators' dynamics differ, along the
 states a trained policy actually visits (which is where an exploited artefact
 lives).
 
-    python3 scripts/step_fidelity_mujoco.py T.json [--every 5] [--variants as-is,filterparent]
+    python3 scripts/step_fidelity_mujoco.py T.json [--every 5] [--variants metamorph,parent-contacts]
 
-Variants change the MuJoCo side to locate a difference: `as-is` (the file:
-parent-child contacts on, as Metamorph), `filterparent` (parent-child
-contacts off), `nolimit` (joint limits off).
+Variants of the MuJoCo side: `metamorph` (as Metamorph runs it: filterparent
+enabled, so a limb and its parent never collide), `parent-contacts` (the
+file's own flag: parent-child contacts on), `nolimit` (metamorph with joint
+limits off).
 Prints per episode and variant: the RMS over steps of the hinge-velocity error
 (rad/s), of the torso linear-velocity error (m/s), the mean forward torso
 speed after the step in ours and in MuJoCo, and the 90th percentile of the
@@ -59,12 +60,10 @@ def set_state(m, d, obs_of, row, torso_x):
 
 
 def model_for(ep, variant):
-    m = load_with_floor(ep["file"])
-    if variant == "filterparent":
-        m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
-    elif variant == "nolimit":
+    m = load_with_floor(ep["file"], filterparent=variant != "parent-contacts")
+    if variant == "nolimit":
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_LIMIT)
-    elif variant != "as-is":
+    elif variant not in ("metamorph", "parent-contacts"):
         sys.exit(f"unknown variant {variant}")
     return m
 
@@ -112,7 +111,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("trace")
     ap.add_argument("--every", type=int, default=5)
-    ap.add_argument("--variants", default="as-is,filterparent")
+    ap.add_argument("--variants", default="metamorph,parent-contacts")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     with open(a.trace) as f:

@@ -56,8 +56,14 @@ fn a_low_torso_terminates_and_a_standing_one_does_not() {
     let zero = vec![0.0; t.actuators.len()];
     let r = e.step(&t, &zero);
     assert!(!r.terminated);
-    // Below 0.5 × the initial 0.3 m (fall threshold 0.15 m).
+    // Metamorph's initial height is the rest height less FLOOR_OFFSET:
+    // 0.3 − 0.2 = 0.1 m, so the fall threshold is 0.05 m. A torso resting
+    // on the ground (0.1 m, its radius) has not fallen...
+    assert!((e.init_height - 0.1).abs() < 1e-5, "{}", e.init_height);
     teleport(&t, &mut e, 0.0, 0.0, Some(0.1));
+    assert!(!e.step(&t, &zero).terminated);
+    // ...one pushed under the floor has.
+    teleport(&t, &mut e, 0.0, 0.0, Some(-0.5));
     assert!(e.step(&t, &zero).terminated);
 }
 

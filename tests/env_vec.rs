@@ -101,8 +101,9 @@ fn finished_episodes_auto_reset_with_the_final_observation() {
     for _ in 0..5 {
         v.step(&zero);
     }
-    // Drop env 1's torso to 0.1 m, below the fall threshold (0.15 m).
-    v.set_torso_position(1, [0.0, 0.0, 0.1]);
+    // Push env 1's torso under the floor, below the fall threshold
+    // (0.5 × (0.3 − FLOOR_OFFSET) = 0.05 m).
+    v.set_torso_position(1, [0.0, 0.0, -0.5]);
     let mut done_step = None;
     for s in 0..50 {
         let out = v.step(&zero);
@@ -110,7 +111,7 @@ fn finished_episodes_auto_reset_with_the_final_observation() {
             assert_eq!(out.episodes.len(), 1);
             assert_eq!(out.episodes[0].env, 1);
             let z_final = out.final_obs[OBS_DIM + 2];
-            assert!(z_final < 0.15, "final obs torso z {z_final}");
+            assert!(z_final < 0.05, "final obs torso z {z_final}");
             done_step = Some(s);
             break;
         }
@@ -152,7 +153,7 @@ fn robot_weights_steer_resets() {
     assert!(v.set_robot_weights(&[0.0, 0.0]).is_err());
     assert!(v.set_robot_weights(&[1.0, f64::NAN]).is_err());
     v.set_robot_weights(&[0.0, 1.0]).unwrap();
-    v.set_torso_position(0, [0.0, 0.0, 0.1]);
+    v.set_torso_position(0, [0.0, 0.0, -0.5]);
     let zero = vec![0.0f32; 2 * ACT_SLOTS];
     let mut reset = false;
     for _ in 0..50 {

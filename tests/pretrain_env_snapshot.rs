@@ -33,7 +33,7 @@ fn step_alike(a: &mut VecEnv, b: &mut VecEnv, steps: usize, knock: usize, seed: 
     for t in 0..steps {
         if t == knock {
             for v in [&mut *a, &mut *b] {
-                v.set_torso_position(0, [0.3, 0.1, 0.0]);
+                v.set_torso_position(0, [0.3, 0.1, -0.5]);
             }
         }
         let act = actions(&mut rng, n);

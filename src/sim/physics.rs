@@ -14,8 +14,11 @@
 //! the actuator torque (`Sim::limit_torque`: rapier's only engage once a
 //! joint is past them); MuJoCo's are soft (solimplimit "0 0.99 0.01"), and
 //! both overshoot briefly under full gear, by similar amounts.
-//! Self contacts as in MuJoCo (the files disable filterparent, so parent and
-//! child collide), but frictionless (`SELF_CONTACT_FRICTION`).
+//! Self contacts as Metamorph runs MuJoCo: the files disable filterparent,
+//! but Metamorph's loader turns it back on (`modify_xml_attributes` in
+//! metamorph/envs/modules/agent.py, `cfg.XML.FILTER_PARENT = "enable"`), so
+//! a limb never collides with its parent; other robot–robot pairs collide
+//! with the geoms' friction (0.7).
 //! Actuators apply `gear × clip(a, −1, 1)` as an explicit generalized force:
 //! the torque about the hinge axis on the child and its opposite on the
 //! parent, which the multibody maps through Jᵀ onto exactly that DoF.
@@ -28,13 +31,6 @@ use rapier3d_mjcf::{MjcfContactHooks, MjcfLoaderOptions, MjcfMultibodyOptions, M
 /// Seconds per control step (policy action), as in Metamorph.
 pub const CONTROL_DT: f32 = 0.02;
 
-/// Friction on robot–robot contacts. MuJoCo's parent–child contacts sit
-/// 5 cm deep in soft penetration at every joint; rapier's rigid contacts
-/// there with the geoms' 0.7 turned into joint brakes (limbs stopped
-/// sagging: 15/20 drops within 0.1 m of MuJoCo; frictionless 17/20, at one
-/// solver iteration).
-pub const SELF_CONTACT_FRICTION: f32 = 0.0;
-
 /// Solver settings per control step.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PhysicsParams {
@@ -46,9 +42,8 @@ pub struct PhysicsParams {
     /// that would carry a joint past a limit within this step is cut to
     /// what lands it on the limit.
     pub speculative_limits: bool,
-    /// Collide robot bodies with each other (MuJoCo does, parent–child
-    /// included: the UNIMAL files disable filterparent). Off is ~1.4×
-    /// faster but the drops match MuJoCo less often (14/20 vs 17/20).
+    /// Collide robot bodies with each other (parent–child pairs never:
+    /// Metamorph filters them). Off is a solver study only.
     pub self_contacts: bool,
 }
 
@@ -137,6 +132,9 @@ pub struct RobotTemplate {
     pub actuators: Vec<ActuatedJoint>,
     /// All robot colliders (so the task can tell robot from ground).
     pub robot_colliders: Vec<ColliderHandle>,
+    /// (parent, child) rapier bodies of every MJCF parent–child pair, whose
+    /// contacts are filtered as MuJoCo's filterparent does.
+    pub parent_child: Vec<(RigidBodyHandle, RigidBodyHandle)>,
 }
 
 impl RobotTemplate {
@@ -155,8 +153,10 @@ impl RobotTemplate {
             .with_context(ctx)?;
         let base = path.parent().unwrap_or(Path::new("."));
         let mut options = MjcfLoaderOptions::default();
-        // MuJoCo collides parent and child (the files disable filterparent).
-        options.enable_joint_collisions = true;
+        // No contacts across a joint (Metamorph enables filterparent); a
+        // two-hinge limb's child is two joints from its parent, so
+        // `RobotHooks` filters the MJCF parent–child pairs themselves.
+        options.enable_joint_collisions = false;
         let (robot, _model) = MjcfRobot::from_str(xml, options, base).with_context(ctx)?;
         let gravity = robot.gravity;
         let name = path
@@ -247,6 +247,18 @@ impl RobotTemplate {
             rb.activation_mut().angular_threshold = -1.0;
         }
 
+        // A joint's two ends belong to different MJCF bodies exactly when it
+        // links a parent to its child (an intermediate body belongs to the
+        // child it leads to).
+        let mut parent_child = Vec::new();
+        for &(_, l1, l2, _) in &joint_meta {
+            if let (Some(p), Some(c)) = (owners[l1], owners[l2]) {
+                if p != c && !parent_child.contains(&(body_handles[p], body_handles[c])) {
+                    parent_child.push((body_handles[p], body_handles[c]));
+                }
+            }
+        }
+
         let mut actuators = Vec::new();
         for (name, joint_index, gear) in actuator_meta {
             let ji = joint_index.with_context(|| {
@@ -315,6 +327,7 @@ impl RobotTemplate {
             body_names,
             actuators,
             robot_colliders,
+            parent_child,
         })
     }
 
@@ -323,16 +336,25 @@ impl RobotTemplate {
     }
 }
 
-/// MJCF `<contact><exclude>` filtering plus an optional friction override
-/// on robot–robot (self) contacts.
+/// MJCF `<contact><exclude>` filtering, MuJoCo's filterparent, and
+/// (solver study) no robot–robot contacts at all.
 pub struct RobotHooks<'a> {
     pub mjcf: &'a MjcfContactHooks,
-    pub self_friction: Option<f32>,
+    pub parent_child: &'a [(RigidBodyHandle, RigidBodyHandle)],
     pub self_contacts: bool,
 }
 
 impl PhysicsHooks for RobotHooks<'_> {
     fn filter_contact_pair(&self, ctx: &PairFilterContext) -> Option<SolverFlags> {
+        if let (Some(a), Some(b)) = (ctx.rigid_body1, ctx.rigid_body2) {
+            if self
+                .parent_child
+                .iter()
+                .any(|&(p, c)| (p == a && c == b) || (p == b && c == a))
+            {
+                return None;
+            }
+        }
         if !self.self_contacts {
             let dynamic = |h: Option<RigidBodyHandle>| {
                 h.and_then(|h| ctx.bodies.get(h))
@@ -347,17 +369,6 @@ impl PhysicsHooks for RobotHooks<'_> {
 
     fn modify_solver_contacts(&self, ctx: &mut ContactModificationContext) {
         self.mjcf.modify_solver_contacts(ctx);
-        if let Some(f) = self.self_friction {
-            let dynamic = |h: Option<RigidBodyHandle>| {
-                h.and_then(|h| ctx.bodies.get(h))
-                    .is_some_and(|b| b.is_dynamic())
-            };
-            if dynamic(ctx.rigid_body1) && dynamic(ctx.rigid_body2) {
-                if let Some(m) = ctx.rigid_mut() {
-                    *m.friction = f;
-                }
-            }
-        }
     }
 }
 
@@ -461,7 +472,7 @@ impl Sim {
                 &mut self.ccd,
                 &RobotHooks {
                     mjcf: &template.hooks,
-                    self_friction: Some(SELF_CONTACT_FRICTION),
+                    parent_child: &template.parent_child,
                     self_contacts: self.self_contacts,
                 },
                 &(),

@@ -9,7 +9,9 @@
 //!
 //! Termination (Metamorph's wrappers): the torso's height above the terrain
 //! under it (MuJoCo's `hfield_idx` cell, clipped at 0) falls to
-//! `STAND_HEIGHT_RATIO × its initial height` (0.5; 0.3 on variable terrain);
+//! `STAND_HEIGHT_RATIO × its initial height` (0.5; 0.3 on variable terrain),
+//! the initial height being Metamorph's `orig_height`: the torso's rest
+//! height less `FLOOR_OFFSET` (`Agent.modify_xml_step`);
 //! on the two terrain tasks also within 1 m of the lateral edge. A
 //! non-finite or exploding state also ends the episode (counted as
 //! unstable). Episodes are truncated after `EPISODE_STEPS` control steps.
@@ -25,6 +27,15 @@ pub const EPISODE_STEPS: u32 = 1000;
 /// Uniform reset noise on joint angles and on all velocities (Metamorph 5e-3).
 pub const RESET_NOISE: f32 = 5e-3;
 pub const GROUND_FRICTION: f32 = 0.7;
+/// Metamorph's `cfg.TERRAIN.FLOOR_OFFSET`: its `orig_height`, from which the
+/// fall threshold is taken, is the torso's height in the file less this
+/// (the UNIMAL files start a robot's lowest point 0.15–0.2 m up).
+pub const FLOOR_OFFSET: f32 = 0.2;
+
+/// Metamorph's `orig_height` of a robot: torso rest height − FLOOR_OFFSET.
+pub fn initial_height(t: &RobotTemplate) -> f32 {
+    t.world.bodies[t.torso()].translation().z - FLOOR_OFFSET
+}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum TaskKind {
@@ -89,7 +100,8 @@ pub struct Env {
     pub grid: Option<HeightGrid>,
     pub steps: u32,
     pub ret: f64,
-    /// Torso height above the ground at the rest pose.
+    /// Metamorph's `orig_height` (`initial_height`): the fall threshold is
+    /// `stand_height_ratio` × this.
     pub init_height: f32,
     prev_x: f32,
     /// Half-width of the uniform reset noise (RESET_NOISE unless changed).
@@ -107,7 +119,7 @@ impl Env {
         rng: &mut ChaCha8Rng,
     ) -> Self {
         let sim = Sim::new(t, params);
-        let init_height = t.world.bodies[t.torso()].translation().z;
+        let init_height = initial_height(t);
         let mut env = Self {
             task,
             sim,
@@ -130,7 +142,7 @@ impl Env {
         if new_robot {
             self.sim = Sim::new(t, self.params);
             self.torques = vec![0.0; t.actuators.len()];
-            self.init_height = t.world.bodies[t.torso()].translation().z;
+            self.init_height = initial_height(t);
         } else {
             self.sim.clear_statics();
         }
