@@ -41,7 +41,29 @@ pub struct CpuBackend;
 
 impl CpuBackend {
     pub fn new() -> Self {
+        keep_freed_memory();
         CpuBackend
+    }
+}
+
+/// Every op returns a fresh `Vec`, many of them megabytes. glibc serves
+/// those with mmap and returns them to the kernel on free, so a training
+/// step page-faulted and zeroed its activations anew every minibatch (half
+/// of the quick config's CPU time was system time). Keeping large blocks on
+/// the heap and never trimming it lets freed blocks be reused: the quick
+/// config's update ran 1.18× faster, bit-identical (README, "Quick config").
+fn keep_freed_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        ONCE.call_once(|| {
+            // SAFETY: mallopt only changes allocator parameters; it is
+            // called once, before this backend allocates.
+            unsafe {
+                libc::mallopt(libc::M_MMAP_THRESHOLD, 256 << 20);
+                libc::mallopt(libc::M_TRIM_THRESHOLD, i32::MAX);
+            }
+        });
     }
 }
 
