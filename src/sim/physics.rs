@@ -62,6 +62,11 @@ impl Default for PhysicsParams {
     /// | 2 iterations | 20 / 96 | 15 % / 30 % | ~0.75× |
     /// | 4 iterations | — | 6 % / 11 % | ~0.4× |
     ///
+    /// (Those rows were measured with parent–child contacts on. With
+    /// Metamorph's filterparent in both simulators, the default: drops
+    /// 18/20 and 95/100, overshoot 7.9 % / 25 % against MuJoCo's 16.2 % /
+    /// 24 %, speed ~1× MuJoCo, which got twice as fast too.)
+    ///
     /// One rapier step of 0.02 s is stable (0 unstable episodes over the
     /// 100 robots × 1000 random steps). Each solver iteration rebuilds and
     /// factors every multibody's dense mass matrix (~60 % of a step), so
