@@ -640,8 +640,10 @@ impl VecEnv {
     }
 }
 
-/// Version of the bytes `VecEnv::snapshot` writes.
-pub const SNAPSHOT_FORMAT: u32 = 2;
+/// Version of the bytes `VecEnv::snapshot` writes. 3: parent–child
+/// contacts filtered and Metamorph's fall height, so a state saved under
+/// the older physics must not be resumed as if it were this one.
+pub const SNAPSHOT_FORMAT: u32 = 3;
 
 /// A ChaCha8 stream exactly: seed, stream and position.
 #[derive(serde::Serialize, serde::Deserialize)]
