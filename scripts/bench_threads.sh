@@ -5,13 +5,13 @@
 # processes at once. The last is what two busy vCPUs of this machine give
 # to work that shares nothing (turbo, host contention and neighbours
 # included), so "threads ÷ ceiling" is what our threading loses.
-# Usage: scripts/bench_threads.sh [ROBOTS_DIR] [ROUNDS]
+# Usage: [STEPS=3000] scripts/bench_threads.sh [ROBOTS_DIR] [ROUNDS]
 set -euo pipefail
 robots=${1:-../shared/unimal/train}
 rounds=${2:-3}
 bin=${MORPHADAPT:-target/release/morphadapt}
 [ -x "$bin" ] || { echo "bench_threads: $bin not found (cargo build --release)" >&2; exit 1; }
-run() { "$bin" bench env --robots "$robots" --limit 20 --envs-per-robot 2 --steps 1000 --json --threads "$1" 2>/dev/null |
+run() { "$bin" bench env --robots "$robots" --limit 20 --envs-per-robot 2 --steps "${STEPS:-3000}" --json --threads "$1" 2>/dev/null |
   python3 -c 'import json,sys; print(json.loads(sys.stdin.read().strip().splitlines()[-1])["env_steps_per_s"])'; }
 printf "%-6s %10s %10s %10s %8s %8s\n" round 1thread 2threads 2procs speedup ceiling
 for r in $(seq "$rounds"); do
