@@ -7,7 +7,7 @@ use morphadapt::sim::generate;
 use morphadapt::sim::physics::{PhysicsParams, RobotTemplate, Sim};
 use rapier3d::prelude::*;
 
-/// Rigid-body pairs with a contact point of positive depth or impulse now.
+/// Rigid-body pairs with an active contact (one the solver acts on) now.
 fn touching(sim: &Sim) -> Vec<(RigidBodyHandle, RigidBodyHandle)> {
     let w = &sim.world;
     w.narrow_phase
