@@ -50,8 +50,9 @@ impl CpuBackend {
 /// those with mmap and returns them to the kernel on free, so a training
 /// step page-faulted and zeroed its activations anew every minibatch (half
 /// of the quick config's CPU time was system time). Keeping large blocks on
-/// the heap and never trimming it lets freed blocks be reused: the quick
-/// config's update ran 1.18× faster, bit-identical (README, "Quick config").
+/// the heap and never trimming it lets freed blocks be reused: 30 quick
+/// config iterations took 22–24 s instead of 25.2 s, bit-identical
+/// (README, "Quick config").
 fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
