@@ -9,12 +9,11 @@ usage: compare_drop_mujoco.py --robots DIR [--limit 20] [--steps 200]
 """
 import argparse
 import json
-import subprocess
 import sys
 
 import mujoco
 
-from mj_common import FRAME_SKIP, load_with_floor, robot_files
+from mj_common import FRAME_SKIP, load_with_floor, ours_rollout, robot_files
 
 
 def mujoco_drop(path, steps):
@@ -28,12 +27,8 @@ def mujoco_drop(path, steps):
 
 
 def ours_drop(binary, path, steps, extra):
-    cmd = [binary, "env", "rollout", "--robot", path, "--task", "flat", "--steps", str(steps),
-           "--actions", "zero", "--no-terminate", "--reset-noise", "0", "--json"] + extra
-    out = subprocess.run(cmd, capture_output=True, text=True)
-    if out.returncode != 0:
-        raise RuntimeError(f"{path}: {out.stderr.strip()}")
-    return json.loads(out.stdout.strip().splitlines()[-1])["torso_final"]
+    args = ["--actions", "zero", "--no-terminate", "--reset-noise", "0", *extra]
+    return ours_rollout(binary, path, steps, args)["torso_final"]
 
 
 def main():

@@ -7,13 +7,11 @@ robots fall as fast in both simulators.
 usage: episode_lengths_mujoco.py ROBOT.xml... [--bin target/release/morphadapt]
 """
 import argparse
-import json
-import subprocess
 
 import mujoco
 import numpy as np
 
-from mj_common import FRAME_SKIP, fall_height, load_with_floor
+from mj_common import FRAME_SKIP, fall_height, load_with_floor, ours_rollout
 
 EPISODE_STEPS = 1000
 
@@ -35,10 +33,8 @@ def mujoco_length(path, seed):
 
 
 def ours_length(binary, path, seed):
-    cmd = [binary, "env", "rollout", "--robot", path, "--task", "flat", "--steps",
-           str(EPISODE_STEPS), "--actions", "random", "--seed", str(seed), "--json"]
-    out = subprocess.run(cmd, capture_output=True, text=True, check=True)
-    return json.loads(out.stdout.strip().splitlines()[-1])["terminated_at"] or EPISODE_STEPS
+    r = ours_rollout(binary, path, EPISODE_STEPS, ["--actions", "random", "--seed", str(seed)])
+    return r["terminated_at"] or EPISODE_STEPS
 
 
 def main():

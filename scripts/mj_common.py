@@ -1,7 +1,9 @@
 """Shared MuJoCo helpers for the comparison scripts: a UNIMAL file plus the
 flat floor Metamorph's template adds (the robot files have it commented out)."""
 import glob
+import json
 import os
+import subprocess
 
 import mujoco
 
@@ -44,3 +46,13 @@ def load_with_floor(xml_path, filterparent=True):
     if filterparent:
         model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
     return model
+
+
+def ours_rollout(binary, path, steps, extra=()):
+    """`morphadapt env rollout` on one robot (flat task); its JSON line."""
+    cmd = [binary, "env", "rollout", "--robot", path, "--task", "flat", "--steps", str(steps),
+           "--json", *extra]
+    out = subprocess.run(cmd, capture_output=True, text=True)
+    if out.returncode != 0:
+        raise RuntimeError(f"{path}: {out.stderr.strip()}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
