@@ -49,9 +49,9 @@ impl CpuBackend {
 /// Every op returns a fresh `Vec`, many of them megabytes. glibc serves
 /// those with mmap and returns them to the kernel on free, so a training
 /// step page-faulted and zeroed its activations anew every minibatch (12.4
-/// of the quick config's 40.6 CPU-seconds were system time). Keeping large blocks on
-/// the heap and never trimming it lets freed blocks be reused: 30 quick
-/// config iterations took 22–24 s instead of 25.2 s, bit-identical
+/// of the quick config's 40.6 CPU-seconds were system time). Keeping large
+/// blocks on the heap and never trimming it lets freed blocks be reused: 30
+/// quick config iterations took 22–24 s instead of 25.2 s, bit-identical
 /// (README, "Quick config").
 fn keep_freed_memory() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
