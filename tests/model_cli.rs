@@ -153,9 +153,34 @@ fn bench_train_reports_paper_size_figures() {
         envs: 2,
         iters: 1,
         rollout_iters: 1,
+        config: None,
     })
     .unwrap();
     assert_eq!(r.params, 3_315_611);
     assert!(r.update_samples_per_s > 0.0 && r.update_samples_per_s.is_finite());
     assert!(r.rollout_samples_per_s > 0.0 && r.rollout_samples_per_s.is_finite());
+}
+
+#[test]
+fn bench_train_times_a_configs_model() {
+    let path = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("configs/quick/flat.toml");
+    let want = morphadapt::exp::config::Config::load(&path)
+        .unwrap()
+        .model
+        .param_count();
+    let args = |config| BenchTrainArgs {
+        device: DeviceArg::Cpu,
+        json: true,
+        batch: 4,
+        envs: 2,
+        iters: 1,
+        rollout_iters: 1,
+        config,
+    };
+    let r = bench_report(&args(Some(path))).unwrap();
+    assert_eq!(r.params, want);
+    assert_ne!(r.params, 3_315_611);
+    let missing = tmp("no-such-config.toml");
+    let err = format!("{:#}", bench_report(&args(Some(missing))).unwrap_err());
+    assert!(err.contains("no-such-config.toml"), "{err}");
 }

@@ -31,6 +31,10 @@ pub struct BenchTrainArgs {
     /// Timed rollout forwards (after one untimed warm-up).
     #[arg(long, default_value_t = 50)]
     pub rollout_iters: usize,
+    /// Time this pretrain config's model instead of the paper-size one
+    /// (its [model] table; --batch and --envs still set the shapes).
+    #[arg(long)]
+    pub config: Option<std::path::PathBuf>,
 }
 
 #[derive(Serialize, Debug)]
@@ -112,7 +116,10 @@ impl BackendJob for Bench<'_> {
     type Out = BenchReport;
     fn run<B: Backend>(self, b: &B) -> Result<BenchReport> {
         let a = self.a;
-        let cfg = ModelConfig::default();
+        let cfg = match &a.config {
+            Some(path) => super::config::Config::load(path)?.model,
+            None => ModelConfig::default(),
+        };
         let mut m = ActorCritic::new(b, cfg.clone(), 0)?;
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let na = cfg.num_actions();

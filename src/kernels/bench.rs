@@ -32,7 +32,22 @@ pub struct BenchKernelsArgs {
     /// Smaller shapes (512 samples per minibatch instead of 5120), for a quick look.
     #[arg(long)]
     pub quick: bool,
+    /// Only these kernels (repeatable: --kernel matmul --kernel mlp); default all.
+    #[arg(long = "kernel", value_parser = clap::builder::PossibleValuesParser::new(KERNELS))]
+    pub kernels: Vec<String>,
 }
+
+/// The kernel names of the report, in its order.
+pub const KERNELS: [&str; 8] = [
+    "matmul",
+    "layernorm",
+    "attention",
+    "lora",
+    "prefix",
+    "embedding",
+    "mlp",
+    "adam",
+];
 
 /// Device-side timing where a backend has it.
 pub trait Timed: Backend {
@@ -176,8 +191,14 @@ impl Sink<'_> {
     }
 }
 
-/// Runs every case on `be`.
-pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<Row> {
+/// Runs every case on `be`, or those of the kernels in `only` when it is not empty.
+pub fn bench_all<B: Timed>(
+    be: &B,
+    sh: &Shapes,
+    only: &[String],
+    progress: &dyn Fn(&Row),
+) -> Vec<Row> {
+    let want = |k: &str| only.is_empty() || only.iter().any(|o| o == k);
     let mut r = rand_chacha::ChaCha8Rng::seed_from_u64(1);
     let mut s = Sink {
         rows: Vec::new(),
@@ -195,7 +216,7 @@ pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<
         // fwd flops 2·n·d·ff, bytes 4·(n·d + ff·d + ff + n·ff);
         // bwd (dx, dw, db) flops 4·n·d·ff + n·ff (ReLU mask) + n·ff (db),
         // bytes 4·(n·d + ff·d + 2·n·ff (dy, y) + n·d + ff·d + ff).
-        {
+        if want("matmul") {
             let x = rand_t(be, &mut r, &[n, d]);
             let w = rand_t(be, &mut r, &[ff, d]);
             let b = rand_t(be, &mut r, &[ff]);
@@ -229,7 +250,7 @@ pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<
         // layernorm [n, d]: fwd flops 8·n·d (mean, variance, normalise, affine),
         // bytes 4·(2·n·d + 2·d + 2·n); bwd flops 14·n·d (dx) + 2·n·d (dgamma, dbeta),
         // bytes 4·(3·n·d + 2·n + 3·d).
-        {
+        if want("layernorm") {
             let x = rand_t(be, &mut r, &[n, d]);
             let g = rand_t(be, &mut r, &[d]);
             let b = rand_t(be, &mut r, &[d]);
@@ -265,7 +286,7 @@ pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<
         // bytes 4·(B·S·3d + B·S + B·S·d + B·heads·S²);
         // bwd flops B·8·S²·d (dP, dq, dk, dv) + 3·B·heads·S²,
         // bytes 4·(B·S·3d + B·heads·S² + B·S·d + B·S·3d).
-        for m in [0, sh.prefix] {
+        for m in [0, sh.prefix].into_iter().filter(|_| want("attention")) {
             let st = l + m;
             let (bf, sf, hf) = (samples as f64, st as f64, heads as f64);
             let qkv = rand_t(be, &mut r, &[samples, st, 3 * d]);
@@ -310,7 +331,7 @@ pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<
         // fwd flops 2·n·d·3d + 2·n·d·r + 2·n·r·3d, bytes 4·(n·d + 3d·d + 3d + d·r + r·3d + n·3d + n·r);
         // bwd (dx, dA, dB) flops 2·n·3d·d + 2·n·3d·r (t = dy·Bᵀ) + 2·n·r·d (t·Aᵀ) + 2·n·d·r (dA) + 2·n·r·3d (dB),
         // bytes 4·(n·d + n·3d + n·r + 3d·d + 2·(d·r + r·3d) + n·d).
-        for rank in [8usize, 64] {
+        for rank in [8usize, 64].into_iter().filter(|_| want("lora")) {
             let o = 3 * d;
             let (of, rf) = (o as f64, rank as f64);
             let x = rand_t(be, &mut r, &[n, d]);
@@ -348,7 +369,7 @@ pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<
 
         // prefix: p [m, d] before x [B, L, d]: fwd 0 flops, bytes 4·(m·d + B·L·d + B·(m+L)·d);
         // bwd flops B·m·d (the batch sum of dp), bytes 4·(B·(m+L)·d + m·d + B·L·d).
-        {
+        if want("prefix") {
             let m = sh.prefix;
             let (bf, mf, lf) = (samples as f64, m as f64, l as f64);
             let p = rand_t(be, &mut r, &[m, d]);
@@ -367,7 +388,7 @@ pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<
         // embedding: obs [B, L, f]·w [d, f]ᵀ: fwd flops 2·n·f·d + 3·n·d,
         // bytes 4·(n·f + d·f + d + L·d + n + n·d); bwd (dw, db, dpos) flops 2·n·f·d + 3·n·d,
         // bytes 4·(n·f + n + n·d + d·f + d + L·d).
-        {
+        if want("embedding") {
             let f = sh.limb_obs;
             let ffl = f as f64;
             let obs = rand_t(be, &mut r, &[samples, l, f]);
@@ -406,7 +427,7 @@ pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<
 
         // mlp d→ff→d: fwd flops 4·n·d·ff + n·ff (ReLU), bytes 4·(n·d + 2·ff·d + ff + d + n·ff + n·d);
         // bwd flops 8·n·d·ff + 3·n·ff, bytes 4·(2·n·d + n·ff + 2·ff·d + n·d + 2·ff·d + ff + d).
-        {
+        if want("mlp") {
             let x = rand_t(be, &mut r, &[n, d]);
             let w1 = rand_t(be, &mut r, &[ff, d]);
             let b1 = rand_t(be, &mut r, &[ff]);
@@ -442,7 +463,7 @@ pub fn bench_all<B: Timed>(be: &B, sh: &Shapes, progress: &dyn Fn(&Row)) -> Vec<
     // FF linears, two layer norms; plus embedding and decoder), one step with
     // clipping: flops ≈ 14 per element + 2 (norm), bytes 4·7 per element
     // (param, grad, m, v read; param, m, v written).
-    {
+    if want("adam") {
         let (d, ff) = (sh.d, sh.ff);
         let mut shapes: Vec<Vec<usize>> = Vec::new();
         for _ in 0..sh.layers {
@@ -527,13 +548,13 @@ pub fn run(a: &BenchKernelsArgs) -> Result<()> {
         )
     };
     let rows = match resolved {
-        Resolved::Cpu => bench_all(&CpuBackend::new(), &sh, &progress),
+        Resolved::Cpu => bench_all(&CpuBackend::new(), &sh, &a.kernels, &progress),
         Resolved::Wgpu(adapter) => {
             let be = GpuBackend::new(adapter)?;
             if !be.rt.has_timestamps() {
                 eprintln!("  (no timestamp queries: wall time around a full sync)");
             }
-            bench_all(&be, &sh, &progress)
+            bench_all(&be, &sh, &a.kernels, &progress)
         }
     };
     if a.json {
@@ -558,4 +579,37 @@ pub fn run(a: &BenchKernelsArgs) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> Shapes {
+        Shapes {
+            samples: 3,
+            rollout: 2,
+            limbs: 12,
+            d: 8,
+            ff: 16,
+            heads: 2,
+            prefix: 3,
+            limb_obs: 52,
+            layers: 1,
+        }
+    }
+
+    #[test]
+    fn every_kernel_is_reported_unless_filtered() {
+        let be = CpuBackend::new();
+        let all = bench_all(&be, &tiny(), &[], &|_| {});
+        for k in KERNELS {
+            assert!(all.iter().any(|r| r.kernel == k), "no {k} row");
+        }
+        let only = ["lora".to_string(), "adam".to_string()];
+        let some = bench_all(&be, &tiny(), &only, &|_| {});
+        assert!(some.iter().all(|r| only.iter().any(|o| o == r.kernel)));
+        assert!(some.iter().any(|r| r.kernel == "lora") && some.iter().any(|r| r.kernel == "adam"));
+        assert!(some.iter().all(|r| r.ms > 0.0 && r.ms.is_finite()));
+    }
 }
