@@ -63,5 +63,8 @@ fn link_jacobians_touch_only_their_ancestors_coordinates() {
         }
     }
     // Branching robots: most links have coordinates they must not touch.
-    assert!(links_checked > 20 && zeros_checked > 100, "{links_checked} / {zeros_checked}");
+    assert!(
+        links_checked > 20 && zeros_checked > 100,
+        "{links_checked} / {zeros_checked}"
+    );
 }
