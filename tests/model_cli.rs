@@ -144,18 +144,22 @@ fn bad_inputs_name_the_file_and_field() {
     assert!(format!("{e:#}").contains("--hfield-dim"));
 }
 
-#[test]
-fn bench_train_reports_paper_size_figures() {
-    let r = bench_report(&BenchTrainArgs {
+/// `bench train` at a tiny batch, on the paper-size model or `config`'s.
+fn tiny_bench(config: Option<PathBuf>) -> BenchTrainArgs {
+    BenchTrainArgs {
         device: DeviceArg::Cpu,
         json: true,
         batch: 4,
         envs: 2,
         iters: 1,
         rollout_iters: 1,
-        config: None,
-    })
-    .unwrap();
+        config,
+    }
+}
+
+#[test]
+fn bench_train_reports_paper_size_figures() {
+    let r = bench_report(&tiny_bench(None)).unwrap();
     assert_eq!(r.params, 3_315_611);
     assert!(r.update_samples_per_s > 0.0 && r.update_samples_per_s.is_finite());
     assert!(r.rollout_samples_per_s > 0.0 && r.rollout_samples_per_s.is_finite());
@@ -168,19 +172,13 @@ fn bench_train_times_a_configs_model() {
         .unwrap()
         .model
         .param_count();
-    let args = |config| BenchTrainArgs {
-        device: DeviceArg::Cpu,
-        json: true,
-        batch: 4,
-        envs: 2,
-        iters: 1,
-        rollout_iters: 1,
-        config,
-    };
-    let r = bench_report(&args(Some(path))).unwrap();
+    let r = bench_report(&tiny_bench(Some(path))).unwrap();
     assert_eq!(r.params, want);
     assert_ne!(r.params, 3_315_611);
     let missing = tmp("no-such-config.toml");
-    let err = format!("{:#}", bench_report(&args(Some(missing))).unwrap_err());
+    let err = format!(
+        "{:#}",
+        bench_report(&tiny_bench(Some(missing))).unwrap_err()
+    );
     assert!(err.contains("no-such-config.toml"), "{err}");
 }
