@@ -1,8 +1,20 @@
 //! `morphadapt demo` end to end, cut to one training iteration: generated
-//! robots that stand, a run directory, and both evaluations over them.
+//! robots that pass the viability test, a run directory, and both
+//! evaluations over them.
 
 use morphadapt::device::DeviceArg;
-use morphadapt::exp::demo::{demo, DemoOptions};
+use morphadapt::exp::demo::{demo, viable, DemoOptions, DEMO_ROBOT_SEED, MIN_LIMBS};
+use morphadapt::sim::generate;
+
+#[test]
+fn viability_rejects_designs_that_fall() {
+    // generated robot 0 of the demo's seed falls over at rest within 60 steps
+    let d = std::env::temp_dir().join(format!("morphadapt-viable-test-{}", std::process::id()));
+    let g = generate::random_robots(1, DEMO_ROBOT_SEED).unwrap();
+    let f = generate::write_all(&g, &d).unwrap();
+    assert!(!viable(&f[0]).unwrap());
+    std::fs::remove_dir_all(&d).ok();
+}
 
 #[test]
 fn demo_runs_end_to_end() {
@@ -14,8 +26,21 @@ fn demo_runs_end_to_end() {
         iterations: Some(1),
     })
     .unwrap();
-    let robots = std::fs::read_dir(d.join("robots/xml")).unwrap().count();
-    assert_eq!(robots, 3);
+    let robots: Vec<_> = std::fs::read_dir(d.join("robots/xml"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    assert_eq!(robots.len(), 3);
+    for f in &robots {
+        // the kept designs pass the test again, and have enough limbs
+        assert!(viable(f).unwrap(), "{}", f.display());
+        let stem = f.file_stem().unwrap().to_str().unwrap();
+        let meta: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(d.join(format!("robots/metadata/{stem}.json"))).unwrap(),
+        )
+        .unwrap();
+        assert!(meta["num_limbs"].as_u64().unwrap() as usize >= MIN_LIMBS);
+    }
     for rep in [&r.untrained, &r.trained] {
         assert_eq!(rep.robots.len(), 3);
         assert!(rep

@@ -18,47 +18,50 @@ pub const DEMO_ROBOT_SEED: u64 = 7;
 /// Evaluation episodes per robot.
 pub const DEMO_EPISODES: usize = 4;
 
-/// Random designs are not all viable (many fall over at rest); the demo
-/// trains on ones that stand this long with zero torques.
+/// Random designs are not all viable: most fall over at rest, and most of
+/// those that stand are toppled by a random policy within tens of steps
+/// (tall designs then learn to lunge forward and fall, worth more under
+/// γ 0.99 than a slow walk). The demo keeps designs that stand `STAND_STEPS`
+/// steps with zero torques, survive a whole episode of uniformly random
+/// actions for each of `RANDOM_SEEDS`, and have at least `MIN_LIMBS` limbs.
 pub const STAND_STEPS: usize = 1000;
+pub const RANDOM_SEEDS: [u64; 3] = [0, 1, 2];
+pub const MIN_LIMBS: usize = 3;
 /// How many generated designs the demo tries at most.
-pub const MAX_CANDIDATES: usize = 200;
+pub const MAX_CANDIDATES: usize = 400;
 
-/// Whether the robot in `xml` stands `STAND_STEPS` steps with zero torques.
-pub fn stands(xml: &std::path::Path) -> Result<bool> {
-    use crate::exp::pretrain::EnvFactory;
-    use crate::rl::env_api::VecEnvApi;
-    let mut env = PhysicsFactory.make(&[xml.to_path_buf()], "flat", 1, 0)?;
-    let zero = vec![0.0; crate::sim::layout::ACT_SLOTS];
-    for _ in 0..STAND_STEPS {
-        let o = env.step(&zero)?;
-        if o.terminated[0] {
-            return Ok(false);
-        }
-        if o.truncated[0] {
-            break;
-        }
-    }
-    Ok(true)
+/// Whether the robot in `xml` passes the demo's viability test (above).
+pub fn viable(xml: &std::path::Path) -> Result<bool> {
+    use crate::sim::rollout::{rollout, ActionKind, RolloutSpec};
+    let t = crate::sim::physics::RobotTemplate::load(xml)?;
+    let survives = |seed, actions| {
+        let r = rollout(&t, &RolloutSpec::flat(STAND_STEPS, seed, actions));
+        r.terminated_at.is_none() && r.steps == STAND_STEPS
+    };
+    Ok(t.body_names.len() - 1 >= MIN_LIMBS
+        && survives(0, ActionKind::Zero)
+        && RANDOM_SEEDS
+            .iter()
+            .all(|&s| survives(s, ActionKind::Random)))
 }
 
-/// Writes the first `n` standing generated robots to DIR/robots; returns
+/// Writes the first `n` viable generated robots to DIR/robots; returns
 /// their files and how many designs were tried.
-pub fn standing_robots(n: usize, dir: &std::path::Path) -> Result<(Vec<PathBuf>, usize)> {
+pub fn viable_robots(n: usize, dir: &std::path::Path) -> Result<(Vec<PathBuf>, usize)> {
     use crate::sim::generate;
     let cand_dir = dir.join("candidates");
     let mut keep = Vec::new();
     let mut tried = 0;
     // robot i is the same whatever the count (one stream per robot), so a
     // second, larger batch only adds designs
-    'batches: for count in [60, MAX_CANDIDATES] {
+    'batches: for count in [200, MAX_CANDIDATES] {
         for g in generate::random_robots(count, DEMO_ROBOT_SEED)?
             .into_iter()
             .skip(tried)
         {
             tried += 1;
             let f = generate::write_all(std::slice::from_ref(&g), &cand_dir)?;
-            if stands(&f[0])? {
+            if viable(&f[0])? {
                 keep.push(g);
                 if keep.len() == n {
                     break 'batches;
@@ -68,7 +71,7 @@ pub fn standing_robots(n: usize, dir: &std::path::Path) -> Result<(Vec<PathBuf>,
     }
     anyhow::ensure!(
         keep.len() == n,
-        "only {} of {tried} generated robots stand; the demo needs {n}",
+        "only {} of {tried} generated robots pass the viability test; the demo needs {n}",
         keep.len()
     );
     std::fs::remove_dir_all(&cand_dir).ok();
@@ -103,10 +106,11 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let robots = dir.join("robots");
     let n = cfg.env.num_robots.max(1);
-    let (written, tried) = standing_robots(n, &dir)?;
+    let (written, tried) = viable_robots(n, &dir)?;
     println!(
-        "demo: generated {tried} UNIMAL robots (seed {DEMO_ROBOT_SEED}), kept the first {} that stand \
-         {STAND_STEPS} steps with zero torques: {}",
+        "demo: generated {tried} UNIMAL robots (seed {DEMO_ROBOT_SEED}), kept the first {} with \
+         ≥ {MIN_LIMBS} limbs that stand {STAND_STEPS} steps with zero torques and with random \
+         actions: {}",
         written.len(),
         robots.display()
     );

@@ -7,14 +7,10 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::physics::PhysicsParams;
-use super::task::{Env, TaskKind};
+pub use super::rollout::ActionKind;
+use super::rollout::{rollout, RolloutSpec};
+use super::task::TaskKind;
 use super::vec_env::{list_robot_files, Robot, VecEnv};
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
-pub enum ActionKind {
-    Zero,
-    Random,
-}
 
 #[derive(clap::Subcommand, Debug)]
 pub enum EnvCmd {
@@ -124,51 +120,30 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
             // The full load (MuJoCo-style compile + rapier) so a non-UNIMAL
             // file is refused here exactly as in training.
             let loaded = Robot::load(&robot)?;
-            let t = &loaded.template;
-            let mut rng = ChaCha8Rng::seed_from_u64(seed);
-            let mut env = Env::new(
-                t,
-                task,
-                params(substeps, iters, speculative_limits, no_self_contacts),
-                &mut rng,
-            );
             if let Some(c) = reset_noise {
                 if !(c >= 0.0 && c.is_finite()) {
                     bail!("--reset-noise must be finite and ≥ 0");
                 }
-                env.reset_noise = c;
-                env.reset(t, false, &mut rng);
             }
-            let mut act_rng = ChaCha8Rng::seed_from_u64(seed ^ 0x9e37_79b9_7f4a_7c15);
-            let mut action = vec![0.0f32; t.actuators.len()];
-            let mut ret = 0.0f64;
-            let mut terminated_at = None;
-            let mut done_steps = 0;
-            for s in 0..steps {
-                if actions == ActionKind::Random {
-                    for a in action.iter_mut() {
-                        *a = act_rng.gen_range(-1.0..=1.0);
-                    }
-                }
-                let r = env.step(t, &action);
-                done_steps = s + 1;
-                ret += r.reward as f64;
-                if r.terminated && terminated_at.is_none() {
-                    terminated_at = Some(s);
-                    if !no_terminate {
-                        break;
-                    }
-                }
-                if r.unstable {
-                    break;
-                }
-            }
-            let p = env.torso_pos(t);
+            let r = rollout(
+                &loaded.template,
+                &RolloutSpec {
+                    task,
+                    steps: steps as usize,
+                    seed,
+                    actions,
+                    no_terminate,
+                    reset_noise,
+                    params: params(substeps, iters, speculative_limits, no_self_contacts),
+                },
+            );
+            let (done_steps, ret, terminated_at) = (r.steps, r.ret, r.terminated_at);
+            let p = r.torso_final;
             let out = serde_json::json!({
                 "steps": done_steps,
                 "return": ret,
                 "terminated_at": terminated_at,
-                "torso_final": [p.x, p.y, p.z],
+                "torso_final": p,
             });
             if json {
                 println!("{out}");
@@ -179,9 +154,9 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
                     done_steps,
                     ret,
                     terminated_at,
-                    p.x,
-                    p.y,
-                    p.z
+                    p[0],
+                    p[1],
+                    p[2]
                 );
             }
             Ok(())

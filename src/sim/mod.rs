@@ -9,6 +9,7 @@ pub mod morph_cli;
 pub mod morphology;
 pub mod observation;
 pub mod physics;
+pub mod rollout;
 pub mod task;
 pub mod terrain;
 pub mod vec_env;
