@@ -123,5 +123,23 @@ fn trace_records_the_evaluated_episode() {
         assert_eq!(env.joint_state(0).0, &e.qpos0[..]);
         assert_eq!(e.obs1.len(), if n > 1 { OBS_DIM } else { 0 });
     }
+
+    // the CLI with --json prints the same episodes as JSON
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_morphadapt"))
+        .args(["eval", "--checkpoint"])
+        .arg(&run)
+        .args(["--seed", "5", "--json", "--trace"])
+        .arg(d.join("trace2.json"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let printed = j["episodes"].as_array().unwrap();
+    assert_eq!(printed.len(), eps.len());
+    for (p, e) in printed.iter().zip(&eps) {
+        assert_eq!(p["robot"], e.robot.as_str());
+        assert_eq!(p["return"].as_f64().unwrap(), e.ret);
+        assert_eq!(p["steps"].as_u64().unwrap() as usize, e.len);
+    }
     std::fs::remove_dir_all(&d).ok();
 }

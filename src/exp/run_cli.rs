@@ -55,7 +55,7 @@ pub struct EvalArgs {
     pub json: bool,
     /// Instead of evaluating: record one episode per robot (actions, torso
     /// path, rewards) as JSON into this file (replay it in MuJoCo with
-    /// scripts/replay_mujoco.py).
+    /// scripts/replay_mujoco.py); with --json, the episodes' returns as JSON.
     #[arg(long)]
     pub trace: Option<PathBuf>,
 }
@@ -106,6 +106,18 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             seed: a.seed,
             out: out.clone(),
         })?;
+        if a.json {
+            let episodes: Vec<_> = eps
+                .iter()
+                .map(|e| {
+                    serde_json::json!({"robot": e.robot, "return": e.ret, "steps": e.len,
+                                       "terminated": e.terminated})
+                })
+                .collect();
+            let j = serde_json::json!({"trace": out, "episodes": episodes});
+            println!("{}", serde_json::to_string_pretty(&j)?);
+            return Ok(());
+        }
         for e in &eps {
             println!(
                 "{}: return {:.1} over {} steps{}",
