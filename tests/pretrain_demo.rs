@@ -24,6 +24,7 @@ fn demo_runs_end_to_end() {
         out: Some(d.clone()),
         device: DeviceArg::Cpu,
         iterations: Some(1),
+        robots: None,
     })
     .unwrap();
     let robots: Vec<_> = std::fs::read_dir(d.join("robots/xml"))
@@ -55,5 +56,37 @@ fn demo_runs_end_to_end() {
             .len(),
         1
     );
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn demo_takes_viable_robots_from_a_directory() {
+    let d = std::env::temp_dir().join(format!("morphadapt-demo-dir-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    // three designs that fall (0, 1, 2) and the three viable ones the
+    // generated demo keeps (0047, 0161, 0162), in one directory
+    let all = generate::random_robots(163, DEMO_ROBOT_SEED).unwrap();
+    let pick: Vec<_> = all
+        .into_iter()
+        .enumerate()
+        .filter(|(i, _)| [0, 1, 2, 47, 161, 162].contains(i))
+        .map(|(_, g)| g)
+        .collect();
+    generate::write_all(&pick, &d.join("from")).unwrap();
+
+    let err = morphadapt::exp::demo::viable_robots_from(4, &d.join("from"), &d.join("few"))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("only 3 of its 6 robots"), "{err}");
+
+    let r = demo(&DemoOptions {
+        out: Some(d.join("out")),
+        device: DeviceArg::Cpu,
+        iterations: Some(1),
+        robots: Some(d.join("from")),
+    })
+    .unwrap();
+    let names: Vec<_> = r.trained.robots.iter().map(|x| x.robot.as_str()).collect();
+    assert_eq!(names, ["gen-s7-0047", "gen-s7-0161", "gen-s7-0162"]);
     std::fs::remove_dir_all(&d).ok();
 }

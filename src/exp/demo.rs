@@ -33,7 +33,8 @@ pub const MAX_CANDIDATES: usize = 400;
 /// Whether the robot in `xml` passes the demo's viability test (above).
 pub fn viable(xml: &std::path::Path) -> Result<bool> {
     use crate::sim::rollout::{rollout, ActionKind, RolloutSpec};
-    let t = crate::sim::physics::RobotTemplate::load(xml)?;
+    // the full load (MuJoCo-style compile + rapier), as in training
+    let t = crate::sim::vec_env::Robot::load(xml)?.template;
     let survives = |seed, actions| {
         let r = rollout(&t, &RolloutSpec::flat(STAND_STEPS, seed, actions));
         r.terminated_at.is_none() && r.steps == STAND_STEPS
@@ -78,10 +79,45 @@ pub fn viable_robots(n: usize, dir: &std::path::Path) -> Result<(Vec<PathBuf>, u
     Ok((generate::write_all(&keep, &dir.join("robots"))?, tried))
 }
 
+/// Copies the first `n` viable robots of `from` (file-name order) to
+/// DIR/robots/xml; returns the copies and how many files were tried.
+pub fn viable_robots_from(
+    n: usize,
+    from: &std::path::Path,
+    dir: &std::path::Path,
+) -> Result<(Vec<PathBuf>, usize)> {
+    let files = crate::sim::vec_env::list_robot_files(from)?;
+    let out = dir.join("robots").join("xml");
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    let mut keep = Vec::new();
+    let mut tried = 0;
+    for f in &files {
+        tried += 1;
+        if viable(f)? {
+            let to = out.join(f.file_name().expect("listed files have names"));
+            let text = std::fs::read(f).with_context(|| format!("reading {}", f.display()))?;
+            crate::util::atomic::write_atomic(&to, &text)?;
+            keep.push(to);
+            if keep.len() == n {
+                break;
+            }
+        }
+    }
+    anyhow::ensure!(
+        keep.len() == n,
+        "{}: only {} of its {tried} robots pass the viability test; the demo needs {n}",
+        from.display(),
+        keep.len()
+    );
+    Ok((keep, tried))
+}
+
 pub struct DemoOptions {
     pub out: Option<PathBuf>,
     pub device: DeviceArg,
     pub iterations: Option<usize>,
+    /// Take the robots from this directory instead of the generator.
+    pub robots: Option<PathBuf>,
 }
 
 pub struct DemoResult {
@@ -106,14 +142,27 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
     std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
     let robots = dir.join("robots");
     let n = cfg.env.num_robots.max(1);
-    let (written, tried) = viable_robots(n, &dir)?;
-    println!(
-        "demo: generated {tried} UNIMAL robots (seed {DEMO_ROBOT_SEED}), kept the first {} with \
-         ≥ {MIN_LIMBS} limbs that stand {STAND_STEPS} steps with zero torques and with random \
-         actions: {}",
-        written.len(),
-        robots.display()
+    let rule = format!(
+        "the first {n} with ≥ {MIN_LIMBS} limbs that stand {STAND_STEPS} steps with zero \
+         torques and with random actions"
     );
+    match &o.robots {
+        None => {
+            let (_, tried) = viable_robots(n, &dir)?;
+            println!(
+                "demo: generated {tried} UNIMAL robots (seed {DEMO_ROBOT_SEED}), kept {rule}: {}",
+                robots.display()
+            );
+        }
+        Some(from) => {
+            let (_, tried) = viable_robots_from(n, from, &dir)?;
+            println!(
+                "demo: tried {tried} robots of {}, kept {rule}: {}",
+                from.display(),
+                robots.display()
+            );
+        }
+    }
     let cfg_path = dir.join("quick-flat.toml");
     crate::util::atomic::write_atomic(&cfg_path, QUICK_FLAT.as_bytes())?;
     let run = dir.join("run");

@@ -70,6 +70,11 @@ pub struct DemoArgs {
     /// Override the quick config's iteration count (e.g. 1 for a smoke test).
     #[arg(long)]
     pub iterations: Option<usize>,
+    /// Train on robots from this directory (e.g. ../shared/unimal/train): the
+    /// first ones in file-name order that pass the same viability test as
+    /// the generated ones. Default: generated robots.
+    #[arg(long)]
+    pub robots: Option<PathBuf>,
 }
 
 pub fn run_pretrain(a: &PretrainArgs) -> Result<()> {
@@ -154,6 +159,7 @@ pub fn run_demo(a: &DemoArgs) -> Result<()> {
         out: a.out.clone(),
         device: a.device,
         iterations: a.iterations,
+        robots: a.robots.clone(),
     })
     .map(|_| ())
 }
