@@ -46,30 +46,38 @@ pub fn viable(xml: &std::path::Path) -> Result<bool> {
             .all(|&s| survives(s, ActionKind::Random)))
 }
 
+/// The first `n` candidates whose file passes `viable` (fewer if the
+/// candidates run out), and how many candidates were tried.
+fn first_viable<T>(
+    n: usize,
+    candidates: impl Iterator<Item = Result<(PathBuf, T)>>,
+) -> Result<(Vec<T>, usize)> {
+    let mut keep = Vec::new();
+    let mut tried = 0;
+    for c in candidates {
+        let (file, item) = c?;
+        tried += 1;
+        if viable(&file)? {
+            keep.push(item);
+            if keep.len() == n {
+                break;
+            }
+        }
+    }
+    Ok((keep, tried))
+}
+
 /// Writes the first `n` viable generated robots to DIR/robots; returns
 /// their files and how many designs were tried.
 pub fn viable_robots(n: usize, dir: &std::path::Path) -> Result<(Vec<PathBuf>, usize)> {
     use crate::sim::generate;
     let cand_dir = dir.join("candidates");
-    let mut keep = Vec::new();
-    let mut tried = 0;
-    // robot i is the same whatever the count (one stream per robot), so a
-    // second, larger batch only adds designs
-    'batches: for count in [200, MAX_CANDIDATES] {
-        for g in generate::random_robots(count, DEMO_ROBOT_SEED)?
-            .into_iter()
-            .skip(tried)
-        {
-            tried += 1;
-            let f = generate::write_all(std::slice::from_ref(&g), &cand_dir)?;
-            if viable(&f[0])? {
-                keep.push(g);
-                if keep.len() == n {
-                    break 'batches;
-                }
-            }
-        }
-    }
+    let candidates = (0..MAX_CANDIDATES).map(|i| {
+        let g = generate::random_robot(i, DEMO_ROBOT_SEED)?;
+        let f = generate::write_all(std::slice::from_ref(&g), &cand_dir)?.remove(0);
+        Ok((f, g))
+    });
+    let (keep, tried) = first_viable(n, candidates)?;
     anyhow::ensure!(
         keep.len() == n,
         "only {} of {tried} generated robots pass the viability test; the demo needs {n}",
@@ -87,29 +95,24 @@ pub fn viable_robots_from(
     dir: &std::path::Path,
 ) -> Result<(Vec<PathBuf>, usize)> {
     let files = crate::sim::vec_env::list_robot_files(from)?;
-    let out = dir.join("robots").join("xml");
-    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    let mut keep = Vec::new();
-    let mut tried = 0;
-    for f in &files {
-        tried += 1;
-        if viable(f)? {
-            let to = out.join(f.file_name().expect("listed files have names"));
-            let text = std::fs::read(f).with_context(|| format!("reading {}", f.display()))?;
-            crate::util::atomic::write_atomic(&to, &text)?;
-            keep.push(to);
-            if keep.len() == n {
-                break;
-            }
-        }
-    }
+    let (keep, tried) = first_viable(n, files.into_iter().map(|f| Ok((f.clone(), f))))?;
     anyhow::ensure!(
         keep.len() == n,
         "{}: only {} of its {tried} robots pass the viability test; the demo needs {n}",
         from.display(),
         keep.len()
     );
-    Ok((keep, tried))
+    let out = dir.join("robots").join("xml");
+    std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
+    keep.iter()
+        .map(|f| {
+            let to = out.join(f.file_name().expect("listed files have names"));
+            let text = std::fs::read(f).with_context(|| format!("reading {}", f.display()))?;
+            crate::util::atomic::write_atomic(&to, &text)?;
+            Ok(to)
+        })
+        .collect::<Result<Vec<_>>>()
+        .map(|copies| (copies, tried))
 }
 
 pub struct DemoOptions {

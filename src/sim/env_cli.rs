@@ -7,8 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::physics::PhysicsParams;
-pub use super::rollout::ActionKind;
-use super::rollout::{rollout, RolloutSpec};
+use super::rollout::{rollout, ActionKind, RolloutSpec};
 use super::task::TaskKind;
 use super::vec_env::{list_robot_files, Robot, VecEnv};
 
@@ -137,12 +136,11 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
                     params: params(substeps, iters, speculative_limits, no_self_contacts),
                 },
             );
-            let (done_steps, ret, terminated_at) = (r.steps, r.ret, r.terminated_at);
             let p = r.torso_final;
             let out = serde_json::json!({
-                "steps": done_steps,
-                "return": ret,
-                "terminated_at": terminated_at,
+                "steps": r.steps,
+                "return": r.ret,
+                "terminated_at": r.terminated_at,
                 "torso_final": p,
             });
             if json {
@@ -151,9 +149,9 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
                 println!(
                     "{}: {} steps, return {:.3}, terminated at {:?}, torso ({:.3}, {:.3}, {:.3})",
                     robot.display(),
-                    done_steps,
-                    ret,
-                    terminated_at,
+                    r.steps,
+                    r.ret,
+                    r.terminated_at,
                     p[0],
                     p[1],
                     p[2]

@@ -1041,12 +1041,13 @@ pub fn robot_rng(seed: u64, index: usize) -> ChaCha8Rng {
 
 /// Builds `count` random robots (in memory, each checked by the loader).
 pub fn random_robots(count: usize, seed: u64) -> Result<Vec<Generated>> {
-    (0..count)
-        .map(|i| {
-            let d = random_design(&mut robot_rng(seed, i));
-            finish(format!("gen-s{seed}-{i:04}"), &d)
-        })
-        .collect()
+    (0..count).map(|i| random_robot(i, seed)).collect()
+}
+
+/// Robot `index` of `random_robots(count, seed)`, for any `count > index`.
+pub fn random_robot(index: usize, seed: u64) -> Result<Generated> {
+    let d = random_design(&mut robot_rng(seed, index));
+    finish(format!("gen-s{seed}-{index:04}"), &d)
 }
 
 /// Builds `count` variants of the robot in `of`.
