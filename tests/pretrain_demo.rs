@@ -65,12 +65,9 @@ fn demo_takes_viable_robots_from_a_directory() {
     std::fs::remove_dir_all(&d).ok();
     // three designs that fall (0, 1, 2) and the three viable ones the
     // generated demo keeps (0047, 0161, 0162), in one directory
-    let all = generate::random_robots(163, DEMO_ROBOT_SEED).unwrap();
-    let pick: Vec<_> = all
-        .into_iter()
-        .enumerate()
-        .filter(|(i, _)| [0, 1, 2, 47, 161, 162].contains(i))
-        .map(|(_, g)| g)
+    let pick: Vec<_> = [0, 1, 2, 47, 161, 162]
+        .iter()
+        .map(|&i| generate::random_robot(i, DEMO_ROBOT_SEED).unwrap())
         .collect();
     generate::write_all(&pick, &d.join("from")).unwrap();
 
