@@ -31,10 +31,15 @@ fn every_shader_parses_and_validates() {
                 continue;
             }
         };
-        let mut v = naga::valid::Validator::new(
-            naga::valid::ValidationFlags::all(),
-            naga::valid::Capabilities::default(),
-        );
+        // Subgroup operations are a device feature the launchers check
+        // before they pick such a shader; every other file must validate
+        // without it.
+        let caps = if src.contains("subgroupBroadcast") {
+            naga::valid::Capabilities::default() | naga::valid::Capabilities::SUBGROUP
+        } else {
+            naga::valid::Capabilities::default()
+        };
+        let mut v = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), caps);
         if let Err(e) = v.validate(&module) {
             failures.push(format!(
                 "{}: validate: {}",

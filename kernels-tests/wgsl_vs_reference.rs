@@ -93,7 +93,17 @@ fn linear_matches_reference() {
     let p = Pair::new();
     let mut seed = 1;
     for &n in &[1, 7, 13, 129, 1000] {
-        for &(din, dout) in &[(1, 1), (5, 3), (17, 33), (128, 129), (64, 70)] {
+        // (4, 4) and (36, 72) take every vec4 layout (x·wᵀ, dy·w, dyᵀ·x); the
+        // others fall back in some or all of them.
+        for &(din, dout) in &[
+            (1, 1),
+            (5, 3),
+            (17, 33),
+            (128, 129),
+            (64, 70),
+            (4, 4),
+            (36, 72),
+        ] {
             seed += 1;
             linear_case(&p, seed, n, din, dout, seed % 2 == 0, seed % 3 == 0);
         }
@@ -131,6 +141,42 @@ fn other_kernel_family_matches_reference() {
 }
 
 #[test]
+fn software_adapter_uses_the_subgroup_kernels() {
+    // lavapipe has subgroups of exactly 8, so its matmuls take
+    // matmul_subgroup.wgsl; the cases above ran through it.
+    let p = Pair::new();
+    let info = p.gpu.rt.adapter_info.clone();
+    if info.device_type == wgpu::DeviceType::Cpu {
+        assert!(
+            p.gpu.rt.cpu_style() && p.gpu.rt.subgroup_kernels(),
+            "{}: expected the CPU-style subgroup kernels",
+            info.name
+        );
+    }
+}
+
+#[test]
+fn vec4_kernels_without_subgroups_match_reference() {
+    // CPU adapters whose subgroups are not 8 wide take matmul_vec4.wgsl.
+    let p = Pair::new();
+    p.gpu.rt.set_cpu_style(true);
+    p.gpu.rt.set_subgroup_kernels(false);
+    for (i, &(n, din, dout)) in [
+        (1, 4, 8),
+        (13, 128, 129),
+        (129, 64, 64),
+        (1000, 36, 72),
+        (3000, 40, 24),
+    ]
+    .iter()
+    .enumerate()
+    {
+        linear_case(&p, 180 + i as u64, n, din, dout, i % 2 == 0, i % 3 == 0);
+    }
+    mlp_case(&p, 186, 129, 128, 1024, 128);
+}
+
+#[test]
 fn linear_chunked_matches_reference() {
     // 64 KiB bindings: rows, split-K pieces and column sums all in several chunks.
     let p = Pair::chunked(CAP);
@@ -139,6 +185,7 @@ fn linear_chunked_matches_reference() {
         "the cap must split the rows"
     );
     linear_case(&p, 7, 1000, 13, 70, true, true);
+    linear_case(&p, 9, 1000, 36, 72, true, true);
     linear_case(&p, 8, 2500, 9, 5, true, false);
 }
 

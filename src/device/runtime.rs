@@ -98,6 +98,10 @@ pub struct Runtime {
     /// (lavapipe): barrier-free vec4 register-tile matmul, one row per
     /// invocation layer norm; else workgroup-shared tiles and row trees.
     cpu_style: Cell<bool>,
+    /// Subgroups of exactly 8 invocations, so the CPU-style matmul can share
+    /// rows of A between lanes with broadcasts (matmul_subgroup.wgsl).
+    subgroup8: bool,
+    subgroup_kernels: Cell<bool>,
 }
 
 impl Runtime {
@@ -112,11 +116,18 @@ impl Runtime {
         };
         let want =
             wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
-        let features = if adapter.features().contains(want) {
-            want
-        } else {
-            wgpu::Features::empty()
-        };
+        let timing = adapter.features().contains(want);
+        let info = adapter.get_info();
+        let subgroup8 = adapter.features().contains(wgpu::Features::SUBGROUP)
+            && info.subgroup_min_size == 8
+            && info.subgroup_max_size == 8;
+        let mut features = wgpu::Features::empty();
+        if timing {
+            features |= want;
+        }
+        if subgroup8 {
+            features |= wgpu::Features::SUBGROUP;
+        }
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("morphadapt"),
             required_features: features,
@@ -143,7 +154,7 @@ impl Runtime {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        let timer = (!features.is_empty()).then(|| Timer {
+        let timer = timing.then(|| Timer {
             set: device.create_query_set(&wgpu::QuerySetDescriptor {
                 label: Some("bench timer"),
                 ty: wgpu::QueryType::Timestamp,
@@ -180,6 +191,8 @@ impl Runtime {
             submits: Cell::new(0),
             binding_cap: Cell::new(max_binding),
             cpu_style: Cell::new(direct),
+            subgroup8,
+            subgroup_kernels: Cell::new(subgroup8),
         })
     }
 
@@ -554,6 +567,22 @@ impl Runtime {
     /// Chooses the kernel family (tests run both on one adapter).
     pub fn set_cpu_style(&self, on: bool) {
         self.cpu_style.set(on);
+    }
+
+    /// Whether CPU-style matmuls use the subgroup-broadcast kernels (on by
+    /// default where subgroups have exactly 8 invocations).
+    pub fn subgroup_kernels(&self) -> bool {
+        self.subgroup_kernels.get()
+    }
+
+    /// Turns the subgroup kernels off (tests run the vec4 family too) or
+    /// back on; on is refused where the adapter lacks subgroups of 8.
+    pub fn set_subgroup_kernels(&self, on: bool) {
+        assert!(
+            !on || self.subgroup8,
+            "set_subgroup_kernels: the adapter has no subgroups of exactly 8"
+        );
+        self.subgroup_kernels.set(on);
     }
 
     // ---- timing (benchmarks) ----

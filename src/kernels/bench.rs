@@ -6,8 +6,9 @@
 //! reference through the same cases.
 //!
 //! Timing: one warm-up run, then the median of a few reps (fewer for slow
-//! cases; a case over 10 s is timed once, its first run). A rep is timed by GPU timestamp queries around its commands when
-//! the adapter has them, else by wall time around a full sync.
+//! cases; a case whose warm-up took over 10 s is timed by one more run).
+//! A rep is timed by GPU timestamp queries around its commands when the
+//! adapter has them, else by wall time around a full sync.
 //!
 //! GFLOPS counts the multiply-adds of the products as 2 flops each, plus the
 //! stated elementwise flops; GB/s counts compulsory traffic: every input read
@@ -132,8 +133,9 @@ fn rand_t<B: Backend>(be: &B, r: &mut rand_chacha::ChaCha8Rng, shape: &[usize]) 
     be.upload(&v, shape)
 }
 
-/// A case slower than this (ms) is timed once, without a warm-up, so the
-/// default run stays within minutes on the software adapter.
+/// A case whose warm-up took longer than this (ms) is timed by a single
+/// further run, so the default run stays within minutes on the software
+/// adapter.
 const SLOW_MS: f64 = 10_000.0;
 
 /// Times `f` (which records work and drops its outputs): warm-up, then the
@@ -150,8 +152,9 @@ fn time<B: Timed>(be: &B, mut f: impl FnMut()) -> f64 {
     };
     let warm = once(&mut f);
     if warm > SLOW_MS {
-        // First-use costs (pipeline compile, pool allocation) are small next to this.
-        return warm;
+        // The warm-up includes first-use costs (pipeline compiles: seconds
+        // per kernel on lavapipe with a cold shader cache), so time one more.
+        return once(&mut f);
     }
     let reps = if warm > 1500.0 {
         1

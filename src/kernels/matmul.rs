@@ -35,22 +35,58 @@ pub const MATMUL_TN4: Kernel = Kernel {
     bindings: VEC4_BINDINGS,
 };
 
-/// The register-tiled vec4 kernel for this layout and these sizes, when the
-/// runtime prefers it (CPU adapters) and the contiguous dimensions allow vec4.
-fn vec4_kernel(rt: &Runtime, g: &Gemm) -> Option<&'static Kernel> {
-    if !rt.cpu_style() {
-        return None;
-    }
-    match (g.a_t, g.b_t) {
-        (false, true) if g.k % 4 == 0 => Some(&MATMUL_NT4),
-        (false, false) if g.k % 4 == 0 && g.n % 4 == 0 => Some(&MATMUL_NN4),
-        (true, false) if g.m % 4 == 0 && g.n % 4 == 0 => Some(&MATMUL_TN4),
-        _ => None,
-    }
-}
+const SUBGROUP_SRC: &str = include_str!("../../shaders/matmul_subgroup.wgsl");
+pub const MATMUL_NT_SG: Kernel = Kernel {
+    name: "matmul_subgroup",
+    src: SUBGROUP_SRC,
+    entry: "nt",
+    bindings: VEC4_BINDINGS,
+};
+pub const MATMUL_NN_SG: Kernel = Kernel {
+    name: "matmul_subgroup",
+    src: SUBGROUP_SRC,
+    entry: "nn",
+    bindings: VEC4_BINDINGS,
+};
+pub const MATMUL_TN_SG: Kernel = Kernel {
+    name: "matmul_subgroup",
+    src: SUBGROUP_SRC,
+    entry: "tn",
+    bindings: VEC4_BINDINGS,
+};
 
-/// Output tile of one workgroup.
+/// Output tile (rows, columns) of one workgroup of each family; the
+/// subgroup one is scripts/gen_matmul_subgroup.py's GROUP_ROWS x GROUP_COLS.
 const TILE: usize = 64;
+const SG_TILE: (usize, usize) = (128, 64);
+
+/// The kernel for this layout and these sizes, and its output tile. CPU
+/// adapters (lavapipe) get register tiles that read vec4s when the
+/// contiguous dimensions allow it: with subgroups of 8, the version whose
+/// lanes share rows of A through broadcasts (matmul_subgroup.wgsl), else
+/// matmul_vec4.wgsl. Everything else takes matmul.wgsl's shared-memory tiles.
+fn kernel(rt: &Runtime, g: &Gemm) -> (&'static Kernel, (usize, usize)) {
+    let vec4 = rt.cpu_style()
+        && match (g.a_t, g.b_t) {
+            (false, true) => g.k % 4 == 0,
+            (false, false) => g.k % 4 == 0 && g.n % 4 == 0,
+            (true, false) => g.m % 4 == 0 && g.n % 4 == 0,
+            (true, true) => false,
+        };
+    if !vec4 {
+        return (&MATMUL, (TILE, TILE));
+    }
+    let sg = rt.subgroup_kernels();
+    let k = match (g.a_t, g.b_t, sg) {
+        (false, true, true) => &MATMUL_NT_SG,
+        (false, false, true) => &MATMUL_NN_SG,
+        (true, false, true) => &MATMUL_TN_SG,
+        (false, true, false) => &MATMUL_NT4,
+        (false, false, false) => &MATMUL_NN4,
+        _ => &MATMUL_TN4,
+    };
+    (k, if sg { SG_TILE } else { (TILE, TILE) })
+}
 
 /// One product. `a` is stored `[m, k]`, or `[k, m]` when `a_t`; `b` is
 /// stored `[k, n]`, or `[n, k]` when `b_t`; `c` is `[m, n]`.
@@ -126,11 +162,12 @@ fn launch(
         0,
         0,
     ];
+    let (kernel, (tile_m, tile_n)) = kernel(rt, g);
     rt.dispatch(
-        vec4_kernel(rt, g).unwrap_or(&MATMUL),
+        kernel,
         &params,
         &[a, b, bias, c],
-        [g.n.div_ceil(TILE) as u32, m.div_ceil(TILE) as u32, 1],
+        [g.n.div_ceil(tile_n) as u32, m.div_ceil(tile_m) as u32, 1],
     );
 }
 
