@@ -55,3 +55,26 @@ fn every_shader_parses_and_validates() {
     }
     assert!(failures.is_empty(), "{}", failures.join("\n"));
 }
+
+#[test]
+fn generated_matmul_shader_is_current() {
+    // shaders/matmul_subgroup.wgsl is written by a script; a hand edit to
+    // the shader, or a script change not rerun, fails here.
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let script = root.join("scripts/gen_matmul_subgroup.py");
+    let out = std::process::Command::new("python3")
+        .arg(&script)
+        .arg("--check")
+        .output()
+        .unwrap_or_else(|e| {
+            panic!(
+                "running python3 {}: {e} (install python3)",
+                script.display()
+            )
+        });
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
