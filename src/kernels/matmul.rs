@@ -76,7 +76,10 @@ fn kernel(rt: &Runtime, g: &Gemm) -> (&'static Kernel, (usize, usize)) {
     if !vec4 {
         return (&MATMUL, (TILE, TILE));
     }
-    let sg = rt.subgroup_kernels();
+    // Lanes split the columns 8 ways; with fewer than 32 columns most lanes
+    // would load and multiply clamped copies, while the vec4 kernel's
+    // idle invocations return at once.
+    let sg = rt.subgroup_kernels() && g.n >= 32;
     let k = match (g.a_t, g.b_t, sg) {
         (false, true, true) => &MATMUL_NT_SG,
         (false, false, true) => &MATMUL_NN_SG,
