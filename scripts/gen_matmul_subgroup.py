@@ -52,52 +52,19 @@ HEADER = f"""\
 //   nn: C = A [m, k] · B [k, n]    (dy·w)       k % 4 == 0, n % 4 == 0
 //   tn: C = A [k, m]ᵀ · B [k, n]   (dyᵀ·x)      m % 4 == 0, n % 4 == 0
 
-struct Params {{
-    m: u32,
-    n: u32,
-    k: u32,
-    // 1: add bias, 2: relu, 4: accumulate into C
-    flags: u32,
-    a_sm: u32,
-    a_sk: u32,
-    b_sk: u32,
-    b_sn: u32,
-    alpha: f32,
-    _p0: u32,
-    _p1: u32,
-    _p2: u32,
-}}
-
-@group(0) @binding(0) var<uniform> p: Params;
-@group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
-@group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> c: array<f32>;
-
-fn store(m: u32, n: u32, v: f32) {{
-    if (m < p.m && n < p.n) {{
-        var o = p.alpha * v;
-        if ((p.flags & 1u) != 0u) {{
-            o += bias[n];
-        }}
-        if ((p.flags & 2u) != 0u) {{
-            o = max(o, 0.0);
-        }}
-        let idx = m * p.n + n;
-        if ((p.flags & 4u) != 0u) {{
-            o += c[idx];
-        }}
-        c[idx] = o;
-    }}
-}}
-
-fn store4(m: u32, n: u32, v: vec4<f32>) {{
-    store(m, n, v.x);
-    store(m, n + 1u, v.y);
-    store(m, n + 2u, v.z);
-    store(m, n + 3u, v.w);
-}}
 """
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+
+def shared_prelude():
+    """Params, bindings and the store epilogue, taken from matmul_vec4.wgsl
+    (the launcher binds both shaders the same way)."""
+    src = (ROOT / "shaders" / "matmul_vec4.wgsl").read_text()
+    start = src.index("struct Params {")
+    end = src.index("@compute")
+    return src[start:end].rstrip() + "\n"
+
 
 SIGNATURE = (
     "@compute @workgroup_size(64, 1, 1)\n"
@@ -112,22 +79,37 @@ def line(*parts):
     return "    " + " ".join(parts)
 
 
+def shared_rows():
+    """Offsets (in vec4s) of the rows of A this lane loads for its subgroup:
+    lane l loads rows m0 + 8j + l, so row r of the block is lane r % 8's
+    load j = r / 8 (nt and nn, A stored [m, k])."""
+    return ["    // Lane l loads rows m0 + 8j + l; row r of the block is lane r % 8's load j = r / 8.\n"] + [
+        f"    let ra{j} = min(m0 + {LANES * j}u + lane, p.m - 1u) * k4;\n"
+        for j in range(R // LANES)
+    ]
+
+
+def load_shared_rows():
+    return [f"        let va{j} = a[ra{j} + k];\n" for j in range(R // LANES)]
+
+
+def broadcast_row(r):
+    return f"        let a{r} = subgroupBroadcast(va{r // LANES}, {r % LANES}u);\n"
+
+
 def nt():
     out = [SIGNATURE.format(name="nt"), "    let k4 = p.k / 4u;\n"]
-    out.append("    // Lane l loads rows m0 + 8j + l; row r of the block is lane r % 8's load j = r / 8.\n")
-    for j in range(R // LANES):
-        out.append(f"    let ra{j} = min(m0 + {LANES * j}u + lane, p.m - 1u) * k4;\n")
+    out += shared_rows()
     for q in range(C):
         out.append(f"    let rb{q} = min(n0 + {q}u, p.n - 1u) * k4;\n")
     for r in range(R):
         out.append(line(*(f"var c{r}_{q} = 0.0;" for q in range(C))) + "\n")
     out.append("    for (var k = 0u; k < k4; k++) {\n")
-    for j in range(R // LANES):
-        out.append(f"        let va{j} = a[ra{j} + k];\n")
+    out += load_shared_rows()
     for q in range(C):
         out.append(f"        let b{q} = b[rb{q} + k];\n")
     for r in range(R):
-        out.append(f"        let a{r} = subgroupBroadcast(va{r // LANES}, {r % LANES}u);\n")
+        out.append(broadcast_row(r))
         out.append("        " + " ".join(f"c{r}_{q} += dot(a{r}, b{q});" for q in range(C)) + "\n")
     out.append("    }\n")
     for r in range(R):
@@ -164,17 +146,15 @@ def stores():
 def nn():
     out = [SIGNATURE.format(name="nn"), "    let k4 = p.k / 4u;\n"]
     out += col_blocks()
-    for j in range(R // LANES):
-        out.append(f"    let ra{j} = min(m0 + {LANES * j}u + lane, p.m - 1u) * k4;\n")
+    out += shared_rows()
     out += accumulators()
     out.append("    for (var k = 0u; k < k4; k++) {\n")
-    for j in range(R // LANES):
-        out.append(f"        let va{j} = a[ra{j} + k];\n")
+    out += load_shared_rows()
     for i in range(4):
         for h in range(C // 4):
             out.append(f"        let b{i}{h} = b[(k * 4u + {i}u) * n4 + cb{h}];\n")
     for r in range(R):
-        out.append(f"        let a{r} = subgroupBroadcast(va{r // LANES}, {r % LANES}u);\n")
+        out.append(broadcast_row(r))
         for h in range(C // 4):
             terms = " + ".join(f"a{r}.{'xyzw'[i]} * b{i}{h}" for i in range(4))
             out.append(f"        v{r}_{h} += {terms};\n")
@@ -212,8 +192,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--check", action="store_true", help="exit 1 if the shader is stale")
     args = ap.parse_args()
-    text = HEADER + "\n" + nt() + "\n" + nn() + "\n" + tn()
-    path = pathlib.Path(__file__).resolve().parent.parent / "shaders" / "matmul_subgroup.wgsl"
+    text = HEADER + shared_prelude() + "\n" + nt() + "\n" + nn() + "\n" + tn()
+    path = ROOT / "shaders" / "matmul_subgroup.wgsl"
     if args.check:
         if not path.exists() or path.read_text() != text:
             print(f"{path} is stale: run python3 scripts/gen_matmul_subgroup.py", file=sys.stderr)

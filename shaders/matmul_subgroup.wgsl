@@ -183,6 +183,7 @@ fn nn(@builtin(subgroup_id) sg: u32, @builtin(subgroup_invocation_id) lane: u32,
     let n4 = p.n / 4u;
     let cb0 = min(n0 / 4u + 0u, n4 - 1u);
     let cb1 = min(n0 / 4u + 1u, n4 - 1u);
+    // Lane l loads rows m0 + 8j + l; row r of the block is lane r % 8's load j = r / 8.
     let ra0 = min(m0 + 0u + lane, p.m - 1u) * k4;
     let ra1 = min(m0 + 8u + lane, p.m - 1u) * k4;
     var v0_0 = vec4<f32>(0.0); var v0_1 = vec4<f32>(0.0);
