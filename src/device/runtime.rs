@@ -104,6 +104,44 @@ pub struct Runtime {
     subgroup_kernels: Cell<bool>,
 }
 
+/// The kernel family an adapter gets by default (tests switch families on
+/// one adapter through `set_cpu_style` / `set_subgroup_kernels`).
+#[derive(Clone, Copy, Debug)]
+pub struct KernelFamily {
+    /// Kernels for adapters that run invocations as CPU SIMD lanes
+    /// (lavapipe); MORPHADAPT_KERNELS=cpu|gpu overrides the device type.
+    pub cpu_style: bool,
+    /// Subgroups of exactly 8 invocations (matmul_subgroup.wgsl's lanes).
+    pub subgroup8: bool,
+}
+
+impl KernelFamily {
+    pub fn for_adapter(adapter: &wgpu::Adapter) -> Self {
+        let info = adapter.get_info();
+        let cpu_style = match std::env::var("MORPHADAPT_KERNELS").as_deref() {
+            Ok("gpu") => false,
+            Ok("cpu") => true,
+            _ => info.device_type == wgpu::DeviceType::Cpu,
+        };
+        let subgroup8 = adapter.features().contains(wgpu::Features::SUBGROUP)
+            && info.subgroup_min_size == 8
+            && info.subgroup_max_size == 8;
+        KernelFamily {
+            cpu_style,
+            subgroup8,
+        }
+    }
+
+    /// The shader the wide matrix products take (`morphadapt info` shows it).
+    pub fn matmul_shader(&self) -> &'static str {
+        match (self.cpu_style, self.subgroup8) {
+            (false, _) => "matmul.wgsl",
+            (true, true) => "matmul_subgroup.wgsl",
+            (true, false) => "matmul_vec4.wgsl",
+        }
+    }
+}
+
 impl Runtime {
     pub fn new(adapter: wgpu::Adapter) -> Result<Self> {
         let al = adapter.limits();
@@ -117,15 +155,12 @@ impl Runtime {
         let want =
             wgpu::Features::TIMESTAMP_QUERY | wgpu::Features::TIMESTAMP_QUERY_INSIDE_ENCODERS;
         let timing = adapter.features().contains(want);
-        let info = adapter.get_info();
-        let subgroup8 = adapter.features().contains(wgpu::Features::SUBGROUP)
-            && info.subgroup_min_size == 8
-            && info.subgroup_max_size == 8;
+        let family = KernelFamily::for_adapter(&adapter);
         let mut features = wgpu::Features::empty();
         if timing {
             features |= want;
         }
-        if subgroup8 {
+        if family.subgroup8 {
             features |= wgpu::Features::SUBGROUP;
         }
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
@@ -143,11 +178,6 @@ impl Runtime {
             )
         })?;
         let max_binding = limits.max_storage_buffer_binding_size;
-        let direct = match std::env::var("MORPHADAPT_KERNELS").as_deref() {
-            Ok("gpu") => false,
-            Ok("cpu") => true,
-            _ => adapter.get_info().device_type == wgpu::DeviceType::Cpu,
-        };
         let param_buf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("kernel params"),
             size: (PARAM_SLOT * MAX_DISPATCHES_PER_SUBMIT) as u64,
@@ -190,9 +220,9 @@ impl Runtime {
             timer,
             submits: Cell::new(0),
             binding_cap: Cell::new(max_binding),
-            cpu_style: Cell::new(direct),
-            subgroup8,
-            subgroup_kernels: Cell::new(subgroup8),
+            cpu_style: Cell::new(family.cpu_style),
+            subgroup8: family.subgroup8,
+            subgroup_kernels: Cell::new(family.subgroup8),
         })
     }
 

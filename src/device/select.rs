@@ -163,6 +163,8 @@ struct AdapterReport {
     subgroup_max_size: u32,
     timestamp_query: bool,
     shader_f16: bool,
+    /// The matmul shader this adapter's products take (`KernelFamily`).
+    matmul_kernels: &'static str,
 }
 
 fn report(a: &wgpu::Adapter) -> AdapterReport {
@@ -184,6 +186,7 @@ fn report(a: &wgpu::Adapter) -> AdapterReport {
         subgroup_max_size: i.subgroup_max_size,
         timestamp_query: f.contains(wgpu::Features::TIMESTAMP_QUERY),
         shader_f16: f.contains(wgpu::Features::SHADER_F16),
+        matmul_kernels: crate::device::runtime::KernelFamily::for_adapter(a).matmul_shader(),
     }
 }
 
@@ -216,8 +219,12 @@ pub fn run_info(args: &InfoArgs) -> Result<()> {
             a.max_compute_workgroups_per_dimension
         );
         println!(
-            "  subgroups {}..{}, timestamp queries {}, f16 {}",
-            a.subgroup_min_size, a.subgroup_max_size, a.timestamp_query, a.shader_f16
+            "  subgroups {}..{}, timestamp queries {}, f16 {}, matmul kernels {}",
+            a.subgroup_min_size,
+            a.subgroup_max_size,
+            a.timestamp_query,
+            a.shader_f16,
+            a.matmul_kernels
         );
     }
     println!("cpu: {} [{}]", cpu.name, cpu.backend);
