@@ -141,6 +141,33 @@ fn other_kernel_family_matches_reference() {
 }
 
 #[test]
+fn gpu_tile128_matmul_matches_reference() {
+    // The GPU family with 128x128 tiles (MORPHADAPT_GPU_MATMUL=tile128):
+    // every layout, edges in both dimensions, split-K and chunked rows.
+    let p = Pair::new();
+    p.gpu.rt.set_cpu_style(false);
+    p.gpu.rt.set_gpu_tile128(true);
+    for (i, &(n, din, dout)) in [
+        (1, 4, 8),
+        (13, 128, 129),
+        (129, 64, 64),
+        (1000, 17, 33),
+        (300, 136, 260),
+        (3000, 40, 24),
+    ]
+    .iter()
+    .enumerate()
+    {
+        linear_case(&p, 190 + i as u64, n, din, dout, i % 2 == 0, i % 3 == 0);
+    }
+    mlp_case(&p, 197, 129, 128, 1024, 128);
+    let c = Pair::chunked(CAP);
+    c.gpu.rt.set_cpu_style(false);
+    c.gpu.rt.set_gpu_tile128(true);
+    linear_case(&c, 198, 1000, 36, 72, true, true);
+}
+
+#[test]
 fn software_adapter_uses_the_subgroup_kernels() {
     // lavapipe has subgroups of exactly 8, so its matmuls take
     // matmul_subgroup.wgsl; the cases above ran through it.

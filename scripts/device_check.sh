@@ -4,7 +4,8 @@
 #   device tool: run  command="bash scripts/device_check.sh"  carry=[".devbin", ".gl"]
 # Writes to $OUT: gpu.txt (card and clocks), info.json (adapters),
 # tests.txt (every WGSL kernel against the CPU reference, and determinism, on
-# the GPU), bench_gpu.json (`bench kernels --device gpu`), torch_cuda.json
+# the GPU), bench_gpu.json (`bench kernels --device gpu`), bench_gpu_tile128.json
+# (the products again with MORPHADAPT_GPU_MATMUL=tile128), torch_cuda.json
 # (PyTorch's fp32 GEMM at the same product and the card's fp32 peak).
 # DEVICE=software runs the same steps on lavapipe, to try the script here.
 set -uo pipefail
@@ -29,6 +30,11 @@ step kernel tests
 step bench kernels
 # The table for people goes to stderr (the call's output), the JSON to $OUT.
 .devbin/morphadapt bench kernels --device "$device" --json >"$out/bench_gpu.json"
+if [ "$device" = gpu ]; then
+  step bench matmul and mlp with 128x128 tiles
+  MORPHADAPT_GPU_MATMUL=tile128 .devbin/morphadapt bench kernels --device gpu \
+    --kernel matmul --kernel mlp --kernel lora --json >"$out/bench_gpu_tile128.json"
+fi
 if [ "$device" = gpu ]; then
   step torch cuda
   python3 scripts/bench_torch_cuda.py | tee "$out/torch_cuda.json"

@@ -102,6 +102,7 @@ pub struct Runtime {
     /// rows of A between lanes with broadcasts (matmul_subgroup.wgsl).
     subgroup8: bool,
     subgroup_kernels: Cell<bool>,
+    gpu_tile128: Cell<bool>,
 }
 
 /// The kernel family an adapter gets by default (tests switch families on
@@ -113,6 +114,10 @@ pub struct KernelFamily {
     pub cpu_style: bool,
     /// Subgroups of exactly 8 invocations (matmul_subgroup.wgsl's lanes).
     pub subgroup8: bool,
+    /// GPU-style products in 128x128 tiles (matmul_tile128.wgsl) instead of
+    /// 64x64 (matmul.wgsl): MORPHADAPT_GPU_MATMUL=tile128, until a GPU
+    /// benchmark says which should be the default.
+    pub gpu_tile128: bool,
 }
 
 impl KernelFamily {
@@ -126,15 +131,18 @@ impl KernelFamily {
         let subgroup8 = adapter.features().contains(wgpu::Features::SUBGROUP)
             && info.subgroup_min_size == 8
             && info.subgroup_max_size == 8;
+        let gpu_tile128 = std::env::var("MORPHADAPT_GPU_MATMUL").is_ok_and(|v| v == "tile128");
         KernelFamily {
             cpu_style,
             subgroup8,
+            gpu_tile128,
         }
     }
 
     /// The shader the wide matrix products take (`morphadapt info` shows it).
     pub fn matmul_shader(&self) -> &'static str {
         match (self.cpu_style, self.subgroup8) {
+            (false, _) if self.gpu_tile128 => "matmul_tile128.wgsl",
             (false, _) => "matmul.wgsl",
             (true, true) => "matmul_subgroup.wgsl",
             (true, false) => "matmul_vec4.wgsl",
@@ -223,6 +231,7 @@ impl Runtime {
             cpu_style: Cell::new(family.cpu_style),
             subgroup8: family.subgroup8,
             subgroup_kernels: Cell::new(family.subgroup8),
+            gpu_tile128: Cell::new(family.gpu_tile128),
         })
     }
 
@@ -613,6 +622,16 @@ impl Runtime {
             "set_subgroup_kernels: the adapter has no subgroups of exactly 8"
         );
         self.subgroup_kernels.set(on);
+    }
+
+    /// Whether GPU-style matmuls take 128x128 tiles (matmul_tile128.wgsl).
+    pub fn gpu_tile128(&self) -> bool {
+        self.gpu_tile128.get()
+    }
+
+    /// Chooses the GPU-style matmul's tile (tests run both on one adapter).
+    pub fn set_gpu_tile128(&self, on: bool) {
+        self.gpu_tile128.set(on);
     }
 
     // ---- timing (benchmarks) ----

@@ -35,6 +35,13 @@ pub const MATMUL_TN4: Kernel = Kernel {
     bindings: VEC4_BINDINGS,
 };
 
+pub const MATMUL_TILE128: Kernel = Kernel {
+    name: "matmul_tile128",
+    src: include_str!("../../shaders/matmul_tile128.wgsl"),
+    entry: "main",
+    bindings: &[Read, Read, Read, ReadWrite],
+};
+
 const SUBGROUP_SRC: &str = include_str!("../../shaders/matmul_subgroup.wgsl");
 pub const MATMUL_NT_SG: Kernel = Kernel {
     name: "matmul_subgroup",
@@ -64,7 +71,8 @@ const SG_TILE: (usize, usize) = (128, 64);
 /// adapters (lavapipe) get register tiles that read vec4s when the
 /// contiguous dimensions allow it: with subgroups of 8, the version whose
 /// lanes share rows of A through broadcasts (matmul_subgroup.wgsl), else
-/// matmul_vec4.wgsl. Everything else takes matmul.wgsl's shared-memory tiles.
+/// matmul_vec4.wgsl. Everything else takes shared-memory tiles: matmul.wgsl's
+/// 64x64, or on GPUs matmul_tile128.wgsl's 128x128 when chosen.
 fn kernel(rt: &Runtime, g: &Gemm) -> (&'static Kernel, (usize, usize)) {
     let vec4 = rt.cpu_style()
         && match (g.a_t, g.b_t) {
@@ -74,6 +82,9 @@ fn kernel(rt: &Runtime, g: &Gemm) -> (&'static Kernel, (usize, usize)) {
             (true, true) => false,
         };
     if !vec4 {
+        if !rt.cpu_style() && rt.gpu_tile128() {
+            return (&MATMUL_TILE128, (128, 128));
+        }
         return (&MATMUL, (TILE, TILE));
     }
     // Lanes split the columns 8 ways; with fewer than 32 columns most lanes
