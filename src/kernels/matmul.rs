@@ -1,4 +1,6 @@
-//! Launcher of shaders/matmul.wgsl: `C = relu?(alpha·op(A)·op(B) + bias) (+ C)`,
+//! Launcher of the matrix-product shaders (matmul.wgsl, matmul_tile128.wgsl,
+//! matmul_vec4.wgsl, matmul_subgroup.wgsl; `kernel` picks one per product):
+//! `C = relu?(alpha·op(A)·op(B) + bias) (+ C)`,
 //! with row chunking (bindings over the adapter's max binding size) and
 //! split-K for the reductions over the batch (dW = dYᵀ·X), whose partial
 //! products are summed in a fixed order by `reduce::colsum`.
