@@ -25,13 +25,19 @@ pub fn linear_forward<F: Float>(
 /// `dz = dy · 1[y > 0]` (the ReLU's gradient given its output).
 pub fn relu_backward<F: Float>(y: &[F], dy: &[F]) -> Vec<F> {
     assert_eq!(y.len(), dy.len(), "relu_backward: lengths");
+    // Both loads before the select, over equal-length chunks, so LLVM
+    // vectorises it (a load of dy only under the branch compiled to a
+    // scalar branch per element).
     let mut dz = vec![F::ZERO; dy.len()];
     dz.par_chunks_mut(1 << 14)
         .zip(dy.par_chunks(1 << 14))
         .zip(y.par_chunks(1 << 14))
         .for_each(|((o, g), yy)| {
-            for ((o, g), yy) in o.iter_mut().zip(g).zip(yy) {
-                *o = if *yy > F::ZERO { *g } else { F::ZERO };
+            let n = o.len();
+            let (g, yy) = (&g[..n], &yy[..n]);
+            for i in 0..n {
+                let (gi, yi) = (g[i], yy[i]);
+                o[i] = if yi > F::ZERO { gi } else { F::ZERO };
             }
         });
     dz
