@@ -88,6 +88,14 @@ fn linear_case(p: &Pair, seed: u64, n: usize, din: usize, dout: usize, bias: boo
     assert!(only.dx.is_none() && only.dw.is_some(), "{what}: want flags");
 }
 
+/// `linear_case` over `(rows, in, out)` shapes, seeds from `seed0`, with
+/// bias on even and ReLU on every third case.
+fn linear_cases(p: &Pair, seed0: u64, shapes: &[(usize, usize, usize)]) {
+    for (i, &(n, din, dout)) in shapes.iter().enumerate() {
+        linear_case(p, seed0 + i as u64, n, din, dout, i % 2 == 0, i % 3 == 0);
+    }
+}
+
 #[test]
 fn linear_matches_reference() {
     let p = Pair::new();
@@ -121,18 +129,17 @@ fn other_kernel_family_matches_reference() {
     let p = Pair::new();
     let direct = p.gpu.rt.cpu_style();
     p.gpu.rt.set_cpu_style(!direct);
-    for (i, &(n, din, dout)) in [
-        (1, 4, 8),
-        (13, 128, 129),
-        (129, 64, 64),
-        (1000, 17, 33),
-        (3000, 40, 24),
-    ]
-    .iter()
-    .enumerate()
-    {
-        linear_case(&p, 150 + i as u64, n, din, dout, i % 2 == 0, i % 3 == 0);
-    }
+    linear_cases(
+        &p,
+        150,
+        &[
+            (1, 4, 8),
+            (13, 128, 129),
+            (129, 64, 64),
+            (1000, 17, 33),
+            (3000, 40, 24),
+        ],
+    );
     lora_case(&p, 160, 129, 128, 384, 8, true);
     mlp_case(&p, 161, 129, 128, 1024, 128);
     for (i, &(n, d)) in [(1, 1), (7, 128), (1000, 200)].iter().enumerate() {
@@ -147,19 +154,18 @@ fn gpu_tile128_matmul_matches_reference() {
     let p = Pair::new();
     p.gpu.rt.set_cpu_style(false);
     p.gpu.rt.set_gpu_tile128(true);
-    for (i, &(n, din, dout)) in [
-        (1, 4, 8),
-        (13, 128, 129),
-        (129, 64, 64),
-        (1000, 17, 33),
-        (300, 136, 260),
-        (3000, 40, 24),
-    ]
-    .iter()
-    .enumerate()
-    {
-        linear_case(&p, 190 + i as u64, n, din, dout, i % 2 == 0, i % 3 == 0);
-    }
+    linear_cases(
+        &p,
+        190,
+        &[
+            (1, 4, 8),
+            (13, 128, 129),
+            (129, 64, 64),
+            (1000, 17, 33),
+            (300, 136, 260),
+            (3000, 40, 24),
+        ],
+    );
     mlp_case(&p, 197, 129, 128, 1024, 128);
     let c = Pair::chunked(CAP);
     c.gpu.rt.set_cpu_style(false);
@@ -188,18 +194,17 @@ fn vec4_kernels_without_subgroups_match_reference() {
     let p = Pair::new();
     p.gpu.rt.set_cpu_style(true);
     p.gpu.rt.set_subgroup_kernels(false);
-    for (i, &(n, din, dout)) in [
-        (1, 4, 8),
-        (13, 128, 129),
-        (129, 64, 64),
-        (1000, 36, 72),
-        (3000, 40, 24),
-    ]
-    .iter()
-    .enumerate()
-    {
-        linear_case(&p, 180 + i as u64, n, din, dout, i % 2 == 0, i % 3 == 0);
-    }
+    linear_cases(
+        &p,
+        180,
+        &[
+            (1, 4, 8),
+            (13, 128, 129),
+            (129, 64, 64),
+            (1000, 36, 72),
+            (3000, 40, 24),
+        ],
+    );
     mlp_case(&p, 186, 129, 128, 1024, 128);
 }
 

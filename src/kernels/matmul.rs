@@ -67,6 +67,7 @@ pub const MATMUL_TN_SG: Kernel = Kernel {
 /// Output tile (rows, columns) of one workgroup of each family; the
 /// subgroup one is scripts/gen_matmul_subgroup.py's GROUP_ROWS x GROUP_COLS.
 const TILE: usize = 64;
+const TILE128: usize = 128;
 const SG_TILE: (usize, usize) = (128, 64);
 
 /// The kernel for this layout and these sizes, and its output tile. CPU
@@ -85,7 +86,7 @@ fn kernel(rt: &Runtime, g: &Gemm) -> (&'static Kernel, (usize, usize)) {
         };
     if !vec4 {
         if !rt.cpu_style() && rt.gpu_tile128() {
-            return (&MATMUL_TILE128, (128, 128));
+            return (&MATMUL_TILE128, (TILE128, TILE128));
         }
         return (&MATMUL, (TILE, TILE));
     }
