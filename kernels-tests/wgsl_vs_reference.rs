@@ -500,6 +500,19 @@ fn elementwise_matches_reference() {
             &p.gpu.scale(&ga, -0.37),
             FWD_TOL,
         );
+        // cb as a ReLU output: the backward keeps ca where cb > 0
+        p.cmp(
+            &format!("relu {what}"),
+            &p.cpu.relu(&ca),
+            &p.gpu.relu(&ga),
+            0.0,
+        );
+        p.cmp(
+            &format!("relu_backward {what}"),
+            &p.cpu.relu_backward(&ca, &cb),
+            &p.gpu.relu_backward(&ga, &gb),
+            0.0,
+        );
         p.cmp(
             &format!("reshape {what}"),
             &p.cpu.reshape(&ca, &[b * s, d]),
@@ -525,6 +538,12 @@ fn elementwise_matches_reference() {
         );
         // Some samples fully padded (mean of nothing is 0).
         let (cm, gm) = p.up(&pad_mask(b, s, |bi| (bi * 5) % (s + 1)), &[b, s]);
+        p.cmp(
+            &format!("mask_rows {what}"),
+            &p.cpu.mask_rows(&ca, &cm),
+            &p.gpu.mask_rows(&ga, &gm),
+            0.0,
+        );
         p.cmp(
             &format!("masked_token_mean {what}"),
             &p.cpu.masked_token_mean(&ca, &cm),

@@ -40,6 +40,24 @@ fn scale(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: ve
     }
 }
 
+// y = x0 * (1 - x1[row]) with rows of d0 values (zeroes padded tokens)
+@compute @workgroup_size(256)
+fn mask_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let i = gid(wid, nwg, lid);
+    if (i < p.n) {
+        y[i] = x0[i] * (1.0 - x1[i / p.d0]);
+    }
+}
+
+// y = max(x0, 0)
+@compute @workgroup_size(256)
+fn relu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let i = gid(wid, nwg, lid);
+    if (i < p.n) {
+        y[i] = max(x0[i], 0.0);
+    }
+}
+
 // y = x0 where x1 > 0 else 0 (ReLU backward: x0 = dy, x1 = the forward output)
 @compute @workgroup_size(256)
 fn relu_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {

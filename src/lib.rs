@@ -4,13 +4,15 @@
 //! `sim` (robots, tasks, observations, vector env) → `device` + `kernels`
 //! (wgpu runtime, one launcher per `shaders/*.wgsl`) and `reference` (the CPU
 //! oracle and `cpu` device) → `model` (embedding, attention layer, decoder,
-//! actor-critic, named parameters) → `rl` (rollouts, GAE, normalisers, PPO) →
-//! `exp` (pretrain, eval, checkpoints, metrics, reports).
+//! actor-critic, named parameters) → `peft` (the parameter-efficient methods,
+//! adapter files) → `rl` (rollouts, GAE, normalisers, PPO) → `exp`
+//! (pretrain and finetune on one run loop, eval, checkpoints, metrics).
 
 pub mod device;
 pub mod exp;
 pub mod kernels;
 pub mod model;
+pub mod peft;
 pub mod reference;
 pub mod rl;
 pub mod sim;

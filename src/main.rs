@@ -1,7 +1,7 @@
 //! The `morphadapt` command line: parses arguments and dispatches, nothing else.
 
 use clap::{Parser, Subcommand};
-use morphadapt::{device, exp, kernels, sim};
+use morphadapt::{device, exp, kernels, peft, sim};
 
 #[derive(Parser)]
 #[command(
@@ -32,6 +32,11 @@ enum Cmd {
     Policy(exp::cli::PolicyCmd),
     /// PPO pretraining over many robots.
     Pretrain(exp::cli::PretrainArgs),
+    /// Adapt a pretrained base to one robot, training what a PEFT method names.
+    Finetune(exp::cli::FinetuneArgs),
+    /// Adapter directories: merge into a base, inspect.
+    #[command(subcommand)]
+    Adapter(peft::cli::AdapterCmd),
     /// Evaluate a checkpoint or run on robots.
     Eval(exp::cli::EvalArgs),
     /// The main job: train the quick config end to end and print the evaluation.
@@ -46,6 +51,8 @@ enum BenchCmd {
     Env(sim::cli::BenchEnvArgs),
     /// One PPO update minibatch and one rollout forward at paper size.
     Train(exp::cli::BenchTrainArgs),
+    /// The same with a PEFT method applied: what each method costs.
+    Finetune(exp::bench_finetune::BenchFinetuneArgs),
 }
 
 fn main() {
@@ -56,10 +63,13 @@ fn main() {
         Cmd::Bench(BenchCmd::Kernels(a)) => kernels::bench::run(&a),
         Cmd::Bench(BenchCmd::Env(a)) => sim::cli::run_bench_env(&a),
         Cmd::Bench(BenchCmd::Train(a)) => exp::cli::run_bench_train(&a),
+        Cmd::Bench(BenchCmd::Finetune(a)) => exp::bench_finetune::run(&a),
         Cmd::Morph(c) => sim::cli::run_morph(c),
         Cmd::Env(c) => sim::cli::run_env(c),
         Cmd::Policy(c) => exp::cli::run_policy(c),
         Cmd::Pretrain(a) => exp::cli::run_pretrain(&a),
+        Cmd::Finetune(a) => exp::cli::run_finetune(&a),
+        Cmd::Adapter(c) => peft::cli::run(c),
         Cmd::Eval(a) => exp::cli::run_eval(&a),
         Cmd::Demo(a) => exp::cli::run_demo(&a),
     };

@@ -48,6 +48,7 @@ fn trace_records_the_evaluated_episode() {
             checkpoint_every: None,
             resume: false,
             progress: false,
+            base: None,
         },
         &PhysicsFactory,
     )
@@ -75,6 +76,8 @@ fn trace_records_the_evaluated_episode() {
             episodes: 1,
             device: DeviceArg::Cpu,
             seed: 5,
+            adapter: None,
+            sampled: false,
         },
         &PhysicsFactory,
     )

@@ -61,6 +61,7 @@ fn forward_and_grad_write_their_outputs() {
     f.save(&obs).unwrap();
     let out = tmp("y.safetensors");
     run_policy(PolicyCmd::Forward {
+        adapter: None,
         checkpoint: ck.clone(),
         obs: obs.clone(),
         out: out.clone(),
@@ -78,6 +79,7 @@ fn forward_and_grad_write_their_outputs() {
     f.save(&bt).unwrap();
     let g = tmp("g.safetensors");
     run_policy(PolicyCmd::Grad {
+        adapter: None,
         checkpoint: ck,
         batch: bt,
         out: g.clone(),
@@ -100,6 +102,7 @@ fn bad_inputs_name_the_file_and_field() {
     let obs = tmp("obs_bad.safetensors");
     obs_file(2, false).save(&obs).unwrap();
     let e = run_policy(PolicyCmd::Forward {
+        adapter: None,
         checkpoint: ck.clone(),
         obs: obs.clone(),
         out: tmp("never.safetensors"),
@@ -115,6 +118,7 @@ fn bad_inputs_name_the_file_and_field() {
     let bt = tmp("bt_bad.safetensors");
     obs_file(2, true).save(&bt).unwrap();
     let e = run_policy(PolicyCmd::Grad {
+        adapter: None,
         checkpoint: ck,
         batch: bt,
         out: tmp("never2.safetensors"),

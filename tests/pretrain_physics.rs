@@ -51,6 +51,7 @@ fn run(d: &Path, out: &str) -> Vec<morphadapt::exp::metrics::MetricsRow> {
             checkpoint_every: None,
             resume: false,
             progress: false,
+            base: None,
         },
         &PhysicsFactory,
     )
@@ -83,6 +84,8 @@ fn tiny_physics_run_is_deterministic_and_evaluates() {
             episodes: 2,
             device: DeviceArg::Cpu,
             seed: 0,
+            adapter: None,
+            sampled: false,
         },
         &PhysicsFactory,
     )

@@ -80,6 +80,7 @@ fn opts(d: &Path, out: &str) -> PretrainOptions {
         checkpoint_every: None,
         resume: false,
         progress: false,
+        base: None,
     }
 }
 
@@ -223,6 +224,8 @@ fn physics_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
             episodes: 1,
             device: DeviceArg::Cpu,
             seed: 0,
+            adapter: None,
+            sampled: false,
         },
         &PhysicsFactory,
     )

@@ -52,6 +52,7 @@ fn opts(d: &Path, out: &str) -> PretrainOptions {
         checkpoint_every: None,
         resume: false,
         progress: false,
+        base: None,
     }
 }
 
@@ -146,6 +147,8 @@ fn eval_reports_every_robot_as_json() {
             episodes: 3,
             device: DeviceArg::Cpu,
             seed: 0,
+            adapter: None,
+            sampled: false,
         },
         &TOY,
     )

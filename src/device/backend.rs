@@ -161,6 +161,14 @@ pub trait Backend {
     fn add(&self, a: &Self::Tensor, b: &Self::Tensor) -> Self::Tensor;
     /// `a · s`.
     fn scale(&self, a: &Self::Tensor, s: f32) -> Self::Tensor;
+    /// `max(a, 0)` elementwise (the ReLU after a LoRA linear, whose fused
+    /// product has no activation of its own).
+    fn relu(&self, a: &Self::Tensor) -> Self::Tensor;
+    /// `dy · 1[y > 0]`, `y` the ReLU's output.
+    fn relu_backward(&self, dy: &Self::Tensor, y: &Self::Tensor) -> Self::Tensor;
+    /// `x [..., c] · (1 − mask)` row by row, `mask` holding one value per
+    /// row of c (1 = padding): zeroes the padded tokens' rows.
+    fn mask_rows(&self, x: &Self::Tensor, mask: &Self::Tensor) -> Self::Tensor;
     /// Same data, new shape (same numel). May copy.
     fn reshape(&self, a: &Self::Tensor, shape: &[usize]) -> Self::Tensor;
     /// Concatenate `tok [B, S, d]` with `feat [B, h]` broadcast to every token:

@@ -9,7 +9,9 @@ pub const SOFTWARE_ADAPTER_PACKAGE: &str = "mesa-vulkan-drivers";
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum, Default)]
 pub enum DeviceArg {
-    /// The best hardware GPU, else the software adapter, else cpu (with a warning).
+    /// The best hardware GPU, else cpu (said once on stderr). The software
+    /// adapter runs only when asked for by name: on a machine without a
+    /// GPU the cpu device is an order of magnitude faster.
     #[default]
     Auto,
     /// A hardware GPU adapter; an error when there is none.
@@ -111,8 +113,7 @@ fn desc_backends() -> wgpu::Backends {
     }
 }
 
-/// Resolves `--device`. `auto` falls back to cpu with a warning that names
-/// the software adapter's package.
+/// Resolves `--device`. `auto` falls back to cpu, saying so once per process.
 pub fn resolve(arg: DeviceArg) -> Result<Resolved> {
     if arg == DeviceArg::Cpu {
         return Ok(Resolved::Cpu);
@@ -128,11 +129,13 @@ pub fn resolve(arg: DeviceArg) -> Result<Resolved> {
             Some(a) => Ok(Resolved::Wgpu(a)),
             None => bail!("--device software: no software adapter found; install Mesa's Vulkan software driver (Debian/Ubuntu: apt-get install {SOFTWARE_ADAPTER_PACKAGE})"),
         },
-        DeviceArg::Auto => match list.into_iter().next() {
+        DeviceArg::Auto => match list.into_iter().find(|a| !is_software(a)) {
             Some(a) => Ok(Resolved::Wgpu(a)),
             None => {
-                log::warn!("no GPU or software adapter found, computing on the cpu device; for the software adapter install {SOFTWARE_ADAPTER_PACKAGE}");
-                eprintln!("warning: no GPU or software adapter found, using --device cpu (install {SOFTWARE_ADAPTER_PACKAGE} for the software adapter)");
+                static SAID: std::sync::Once = std::sync::Once::new();
+                SAID.call_once(|| {
+                    eprintln!("no hardware GPU found: computing on the cpu device (--device software runs the WGSL kernels on Mesa's lavapipe)");
+                });
                 Ok(Resolved::Cpu)
             }
         },

@@ -6,6 +6,7 @@ use crate::device::backend::{AdamConfig, PpoLossConfig};
 use crate::device::select::DeviceArg;
 use crate::device::Backend;
 use crate::model::{ActorCritic, ModelConfig, ObsBatch, PpoMinibatch};
+use crate::peft::MethodSpec;
 use anyhow::Result;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -86,7 +87,23 @@ pub fn random_obs(cfg: &ModelConfig, bsz: usize, rng: &mut ChaCha8Rng) -> HostOb
 
 /// Runs the benchmark and returns its figures.
 pub fn bench_report(a: &BenchTrainArgs) -> Result<BenchReport> {
-    on_device(a.device, Bench { a })
+    on_device(a.device, Bench { a, spec: None }).map(|(r, _)| r)
+}
+
+/// The benchmark with a PEFT method applied to the model first (the
+/// model's weights are a fresh init: speed does not depend on them);
+/// also returns the trainable count and the bytes of Adam's state.
+pub fn bench_method(a: &BenchTrainArgs, spec: &MethodSpec) -> Result<(BenchReport, MethodCost)> {
+    on_device(a.device, Bench { a, spec: Some(spec) })
+        .map(|(r, c)| (r, c.expect("a method was applied")))
+}
+
+/// What a method trains and keeps.
+#[derive(Serialize, Debug, Clone, Copy)]
+pub struct MethodCost {
+    pub trainable_params: usize,
+    pub trainable_ratio: f64,
+    pub optimizer_state_bytes: usize,
 }
 
 pub fn run_bench_train(a: &BenchTrainArgs) -> Result<()> {
@@ -110,17 +127,21 @@ pub fn run_bench_train(a: &BenchTrainArgs) -> Result<()> {
 
 struct Bench<'a> {
     a: &'a BenchTrainArgs,
+    spec: Option<&'a MethodSpec>,
 }
 
 impl BackendJob for Bench<'_> {
-    type Out = BenchReport;
-    fn run<B: Backend>(self, b: &B) -> Result<BenchReport> {
+    type Out = (BenchReport, Option<MethodCost>);
+    fn run<B: Backend>(self, b: &B) -> Result<(BenchReport, Option<MethodCost>)> {
         let a = self.a;
         let cfg = match &a.config {
             Some(path) => super::config::Config::load(path)?.model,
             None => ModelConfig::default(),
         };
         let mut m = ActorCritic::new(b, cfg.clone(), 0)?;
+        if let Some(spec) = self.spec {
+            crate::peft::apply(b, &mut m, spec, 0, None)?;
+        }
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         let na = cfg.num_actions();
 
@@ -169,7 +190,9 @@ impl BackendJob for Bench<'_> {
                 adv: &adv,
             };
             let g = m.ppo_grads(b, &mb, &loss);
-            m.adam_step(b, &g.grads, &adam)?;
+            if m.params().trainable_numel() > 0 {
+                m.adam_step(b, &g.grads, &adam)?;
+            }
             Ok(())
         };
         step(&mut m)?;
@@ -202,7 +225,15 @@ impl BackendJob for Bench<'_> {
             rollout();
         }
         let rollout_s = t0.elapsed().as_secs_f64() / a.rollout_iters.max(1) as f64;
-        Ok(BenchReport {
+        let cost = self.spec.map(|_| {
+            let c = crate::peft::Counts::of(&m);
+            MethodCost {
+                trainable_params: c.trainable,
+                trainable_ratio: c.ratio(),
+                optimizer_state_bytes: m.optimizer_state_bytes(),
+            }
+        });
+        let report = BenchReport {
             update_samples_per_s: a.batch as f64 / update_s,
             rollout_samples_per_s: a.envs as f64 / rollout_s,
             params: m.params().numel(),
@@ -212,6 +243,7 @@ impl BackendJob for Bench<'_> {
             envs: a.envs,
             update_s,
             rollout_s,
-        })
+        };
+        Ok((report, cost))
     }
 }

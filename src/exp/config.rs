@@ -17,7 +17,9 @@ pub struct Config {
     pub seed: u64,
     pub env: EnvConfig,
     /// The model sizes (the model's own section type; the decoder and
-    /// heightfield encoder follow from the task).
+    /// heightfield encoder follow from the task). A finetune config may
+    /// leave it out: the base's sizes are used.
+    #[serde(default)]
     pub model: ModelConfig,
     pub ppo: PpoConfig,
     #[serde(default)]
@@ -83,6 +85,11 @@ pub struct PpoConfig {
     pub reward_clip: f64,
     #[serde(default = "d_true")]
     pub normalize_obs: bool,
+    /// Merge each new observation into the statistics (pretraining).
+    /// Finetuning keeps the base's statistics fixed, so step 0 acts exactly
+    /// as the base and an adapter needs no normaliser of its own.
+    #[serde(default = "d_true")]
+    pub update_obs_norm: bool,
     #[serde(default = "d_true")]
     pub normalize_reward: bool,
     /// Iterations of uniform robot sampling before the ∝ 1/episode-length one.

@@ -187,6 +187,7 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
             checkpoint_every: None,
             resume: false,
             progress: true,
+            base: None,
         },
         &PhysicsFactory,
     )?;
@@ -199,6 +200,8 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
                 episodes: DEMO_EPISODES,
                 device: o.device,
                 seed: 1,
+                adapter: None,
+                sampled: false,
             },
             &PhysicsFactory,
         )

@@ -1,12 +1,15 @@
-//! `morphadapt eval`: a checkpoint's policy at its mean action (no noise),
-//! observations normalised with the statistics frozen in the checkpoint;
-//! per robot, the mean and std of the return over N episodes.
+//! `morphadapt eval`: a checkpoint's policy (with an adapter directory
+//! when given) at its mean action, or with sampled actions as Metamorph
+//! evaluates; observations normalised with the statistics frozen in the
+//! checkpoint; per robot, the mean and std of the return over N episodes.
 
 use super::checkpoint::Checkpoint;
 use super::pretrain::{list_robots, robot_name, EnvFactory, RunLayout, META_ROBOTS, META_TASK};
 use crate::device::{Backend, DeviceArg};
 use crate::model::ActorCritic;
 use crate::rl::device_policy::DevicePolicy;
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
 use crate::rl::env_api::{PolicyApi, VecEnvApi};
 use crate::rl::state_io;
 use anyhow::{bail, Context, Result};
@@ -38,6 +41,31 @@ pub struct EvalOptions {
     pub episodes: usize,
     pub device: DeviceArg,
     pub seed: u64,
+    /// An adapter directory applied onto the checkpoint (its base).
+    pub adapter: Option<PathBuf>,
+    /// Sample actions from N(mu, std²) instead of taking the mean.
+    pub sampled: bool,
+}
+
+/// Gaussian action noise for sampled evaluation, from its own seeded stream.
+pub struct ActionNoise {
+    std: f64,
+    rng: rand_chacha::ChaCha8Rng,
+}
+
+impl ActionNoise {
+    pub fn new(std: f64, seed: u64) -> Self {
+        ActionNoise {
+            std,
+            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_65),
+        }
+    }
+    fn perturb(&mut self, mu: &mut [f32]) {
+        for m in mu {
+            let z: f64 = StandardNormal.sample(&mut self.rng);
+            *m = (*m as f64 + self.std * z) as f32;
+        }
+    }
 }
 
 pub fn resolve_checkpoint(p: &Path) -> Result<PathBuf> {
@@ -85,7 +113,8 @@ fn eval_on<B: Backend, F: EnvFactory>(
         robots,
         task,
         obs_norm,
-    } = load_eval_setup(b, path, &o.robots, o.task.as_deref())?;
+    } = load_eval_setup(b, path, o.adapter.as_deref(), &o.robots, o.task.as_deref())?;
+    let std = model.std() as f64;
     let mut policy = DevicePolicy::new(b, model);
     let mut rows = Vec::new();
     for (k, r) in robots.iter().enumerate() {
@@ -95,7 +124,10 @@ fn eval_on<B: Backend, F: EnvFactory>(
             o.episodes,
             o.seed.wrapping_add(k as u64),
         )?;
-        let rets = episode_returns(env, &mut policy, &obs_norm)?;
+        let noise = o
+            .sampled
+            .then(|| ActionNoise::new(std, o.seed.wrapping_add(k as u64)));
+        let rets = episode_returns(env, &mut policy, &obs_norm, noise)?;
         let n = rets.len() as f64;
         let mean = rets.iter().sum::<f64>() / n;
         let std = (rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
@@ -126,10 +158,11 @@ pub struct EvalSetup<B: Backend> {
 pub fn load_eval_setup<B: Backend>(
     b: &B,
     path: &Path,
+    adapter: Option<&Path>,
     robots: &[PathBuf],
     task: Option<&str>,
 ) -> Result<EvalSetup<B>> {
-    let (model, ck) = ActorCritic::<B>::load(b, path)?;
+    let (model, ck) = crate::peft::load_with_adapter(b, path, adapter)?;
     let robots = if robots.is_empty() {
         run_robots(&ck)?
     } else {
@@ -142,7 +175,13 @@ pub fn load_eval_setup<B: Backend>(
             .map(str::to_string)
             .with_context(|| format!("{}: no task in the metadata; give --task", ck.origin()))?,
     };
-    let obs_norm = state_io::load_state(&ck)?.obs_norm;
+    // A `policy init` checkpoint has no statistics: identity (with the
+    // default clip), as finetune then runs it.
+    let obs_norm = if ck.meta(state_io::META_PPO_STATE).is_some() {
+        state_io::load_state(&ck)?.obs_norm
+    } else {
+        crate::rl::normalizer::ObsNormalizer::new(model.config().proprio_dim(), 10.0)
+    };
     Ok(EvalSetup {
         model,
         robots,
@@ -163,12 +202,14 @@ pub fn run_robots(ck: &Checkpoint) -> Result<Vec<PathBuf>> {
         .with_context(|| format!("{}: metadata {META_ROBOTS} is malformed", ck.origin()))
 }
 
-/// Runs every env to the end of its first episode with the mean action;
-/// returns those episodes' returns (env order).
+/// Runs every env to the end of its first episode with the mean action
+/// (or sampled ones, with `noise`); returns those episodes' returns (env
+/// order).
 pub fn episode_returns<E: VecEnvApi, P: PolicyApi>(
     mut env: E,
     policy: &mut P,
     obs_norm: &crate::rl::normalizer::ObsNormalizer,
+    mut noise: Option<ActionNoise>,
 ) -> Result<Vec<f64>> {
     let n = env.num_envs();
     env.set_robot_weights(&vec![1.0 / env.num_robots() as f64; env.num_robots()])?;
@@ -180,7 +221,10 @@ pub fn episode_returns<E: VecEnvApi, P: PolicyApi>(
         }
         let mut obs = env.observe();
         obs_norm.normalize(&mut obs.obs);
-        let (mu, _) = policy.act(&obs)?;
+        let (mut mu, _) = policy.act(&obs)?;
+        if let Some(n) = noise.as_mut() {
+            n.perturb(&mut mu);
+        }
         let out = env.step(&mu)?;
         for ep in out.episodes {
             if ret[ep.env].is_none() {

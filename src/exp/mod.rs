@@ -1,13 +1,17 @@
-//! Experiments: pretrain, eval, checkpoints, metrics, reports.
+//! Experiments: pretrain and finetune on one run loop, eval, checkpoints,
+//! metrics.
 
+pub mod bench_finetune;
 pub mod bench_train;
 pub mod checkpoint;
 pub mod cli;
 pub mod config;
 pub mod demo;
 pub mod eval;
+pub mod finetune;
 pub mod metrics;
 pub mod policy_cli;
 pub mod pretrain;
 pub mod run_cli;
+pub mod run_loop;
 pub mod trace;

@@ -22,18 +22,26 @@ pub enum PolicyCmd {
         /// act_padding_mask [B, 24], optional hfield [B, H] and act [B, 24].
         #[arg(long)]
         obs: PathBuf,
+        /// An adapter directory applied onto --checkpoint.
+        #[arg(long)]
+        adapter: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
         #[arg(long, value_enum, default_value_t = DeviceArg::Auto)]
         device: DeviceArg,
     },
-    /// Gradient of Metamorph's PPO loss under each trainable parameter's name.
+    /// Gradient of Metamorph's PPO loss under each trainable parameter's name
+    /// (every parameter of a base; the adapter's tensors with --adapter).
     Grad {
         #[arg(long)]
         checkpoint: PathBuf,
         /// The forward's inputs plus act [B, 24], logp_old, val, ret, adv [B, 1].
         #[arg(long)]
         batch: PathBuf,
+        /// An adapter directory applied onto --checkpoint: gradients for its
+        /// tensors only, under its names (the base is frozen).
+        #[arg(long)]
+        adapter: Option<PathBuf>,
         #[arg(long)]
         out: PathBuf,
         #[arg(long, value_enum, default_value_t = DeviceArg::Auto)]
@@ -88,6 +96,7 @@ pub fn run_policy(c: PolicyCmd) -> Result<()> {
         PolicyCmd::Forward {
             checkpoint,
             obs,
+            adapter,
             out,
             device,
         } => on_device(
@@ -95,12 +104,14 @@ pub fn run_policy(c: PolicyCmd) -> Result<()> {
             ForwardJob {
                 checkpoint,
                 obs,
+                adapter,
                 out,
             },
         ),
         PolicyCmd::Grad {
             checkpoint,
             batch,
+            adapter,
             out,
             device,
         } => on_device(
@@ -108,6 +119,7 @@ pub fn run_policy(c: PolicyCmd) -> Result<()> {
             GradJob {
                 checkpoint,
                 batch,
+                adapter,
                 out,
             },
         ),
@@ -204,13 +216,14 @@ fn down<B: Backend>(b: &B, t: &B::Tensor) -> HostTensor {
 struct ForwardJob {
     checkpoint: PathBuf,
     obs: PathBuf,
+    adapter: Option<PathBuf>,
     out: PathBuf,
 }
 
 impl BackendJob for ForwardJob {
     type Out = ();
     fn run<B: Backend>(self, b: &B) -> Result<()> {
-        let (m, _) = ActorCritic::load(b, &self.checkpoint)?;
+        let (m, _) = crate::peft::load_with_adapter(b, &self.checkpoint, self.adapter.as_deref())?;
         let f = Checkpoint::load(&self.obs)?;
         let o = read_obs(&f, m.config())?;
         let act = match f.get("act") {
@@ -242,18 +255,47 @@ impl BackendJob for ForwardJob {
 struct GradJob {
     checkpoint: PathBuf,
     batch: PathBuf,
+    adapter: Option<PathBuf>,
     out: PathBuf,
 }
 
 impl BackendJob for GradJob {
     type Out = ();
     fn run<B: Backend>(self, b: &B) -> Result<()> {
-        let (m, _) = ActorCritic::load(b, &self.checkpoint)?;
-        write_grads(b, &m, &self.batch, &self.out)
+        let (mut m, _) =
+            crate::peft::load_with_adapter(b, &self.checkpoint, self.adapter.as_deref())?;
+        let names = match &self.adapter {
+            Some(dir) => {
+                // The adapter's tensors train, under the adapter's names.
+                let a = crate::peft::adapter_file::AdapterDir::load(dir)?;
+                let keys: Vec<String> = a.tensors.tensors.keys().cloned().collect();
+                m.params_mut()
+                    .set_trainable_where(|n| keys.iter().any(|k| k == n), true);
+                GradNames::Adapter
+            }
+            // A base trains whole; a finetune checkpoint, as its method says.
+            None => GradNames::Model,
+        };
+        write_grads(b, &m, &self.batch, &self.out, names)
     }
 }
 
-fn write_grads<B: Backend>(b: &B, m: &ActorCritic<B>, batch: &Path, out: &Path) -> Result<()> {
+/// How `policy grad` names its gradients.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum GradNames {
+    /// The model's state_dict names.
+    Model,
+    /// The adapter file's (`base_model.model.` + state_dict name).
+    Adapter,
+}
+
+fn write_grads<B: Backend>(
+    b: &B,
+    m: &ActorCritic<B>,
+    batch: &Path,
+    out: &Path,
+    names: GradNames,
+) -> Result<()> {
     let f = Checkpoint::load(batch)?;
     let o = read_obs(&f, m.config())?;
     let a = m.config().num_actions();
@@ -281,8 +323,13 @@ fn write_grads<B: Backend>(b: &B, m: &ActorCritic<B>, batch: &Path, out: &Path) 
     let mut y = Checkpoint::new();
     for (id, t) in g.grads.iter() {
         let p = m.params().param(id);
-        let shape = p.file_shape.clone().unwrap_or_else(|| t.shape().to_vec());
-        y.insert_tensor(&p.name, HostTensor::new(shape, b.download(t)));
+        let name = match names {
+            GradNames::Model => p.name.clone(),
+            GradNames::Adapter => {
+                format!("{}{}", crate::peft::adapter_file::TENSOR_PREFIX, p.name)
+            }
+        };
+        y.insert_tensor(&name, HostTensor::new(p.file_shape(), p.to_file(b.download(t))));
     }
     y.insert_tensor("loss", HostTensor::scalar(s.loss));
     y.insert_tensor("pi_loss", HostTensor::scalar(s.pi_loss));

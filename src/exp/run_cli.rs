@@ -17,7 +17,7 @@ pub struct PretrainArgs {
     /// The run directory.
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    #[arg(long, value_enum, default_value_t = DeviceArg::Auto)]
     pub device: DeviceArg,
     /// Iterations to run (default: ppo.total_env_steps / (num_envs · timesteps)).
     #[arg(long)]
@@ -30,6 +30,15 @@ pub struct PretrainArgs {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Train only a method's tensors over this frozen base (the paper's
+    /// second stage: prefix tokens pretrained over the training robots;
+    /// `finetune --prefix-init RUN/adapter/final` then starts from them).
+    #[arg(long, requires = "method")]
+    pub base: Option<PathBuf>,
+    #[arg(long, value_enum, requires = "base")]
+    pub method: Option<crate::peft::Method>,
+    #[command(flatten)]
+    pub options: crate::peft::MethodOptions,
 }
 
 #[derive(clap::Args, Debug)]
@@ -46,13 +55,20 @@ pub struct EvalArgs {
     /// Episodes per robot.
     #[arg(long, default_value_t = 4)]
     pub episodes: usize,
-    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    #[arg(long, value_enum, default_value_t = DeviceArg::Auto)]
     pub device: DeviceArg,
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// An adapter directory (peft layout) applied onto --checkpoint, its base.
+    #[arg(long)]
+    pub adapter: Option<PathBuf>,
+    /// Sample actions from the policy's Gaussian (as Metamorph evaluates)
+    /// instead of taking its mean.
+    #[arg(long)]
+    pub sampled: bool,
     /// Instead of evaluating: record one episode per robot (actions, torso
     /// path, rewards) as JSON into this file (replay it in MuJoCo with
     /// scripts/replay_mujoco.py); with --json, the episodes' returns as JSON.
@@ -65,7 +81,7 @@ pub struct DemoArgs {
     /// Where to put the robots and the run (default: a new temporary directory).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    #[arg(long, value_enum, default_value_t = DeviceArg::Auto)]
     pub device: DeviceArg,
     /// Override the quick config's iteration count (e.g. 1 for a smoke test).
     #[arg(long)]
@@ -75,6 +91,74 @@ pub struct DemoArgs {
     /// the generated ones. Default: generated robots.
     #[arg(long)]
     pub robots: Option<PathBuf>,
+}
+
+#[derive(clap::Args, Debug)]
+pub struct FinetuneArgs {
+    /// The pretrained base: a checkpoint of `pretrain` or `policy init`
+    /// (read, never written).
+    #[arg(long, required_unless_present = "resume")]
+    pub base: Option<PathBuf>,
+    /// The robot to adapt to (one MJCF file).
+    #[arg(long, required_unless_present = "resume")]
+    pub robot: Option<PathBuf>,
+    /// flat | variable | obstacle (default: the base's task).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// PPO config ([ppo] and [run]; default configs/finetune/TASK.toml, built in).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[arg(long, value_enum, required_unless_present = "resume")]
+    pub method: Option<crate::peft::Method>,
+    #[command(flatten)]
+    pub options: crate::peft::MethodOptions,
+    /// The run directory.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Total env steps (default: the config's ppo.total_env_steps).
+    #[arg(long)]
+    pub steps: Option<usize>,
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[arg(long, value_enum, default_value_t = DeviceArg::Auto)]
+    pub device: DeviceArg,
+    /// Save a checkpoint (and adapter) every K iterations.
+    #[arg(long)]
+    pub checkpoint_every: Option<usize>,
+    /// Continue the run in --out from its last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    /// Episodes of the final evaluation.
+    #[arg(long, default_value_t = 32)]
+    pub eval_episodes: usize,
+    /// Evaluate at the mean action instead of sampled actions.
+    #[arg(long)]
+    pub eval_deterministic: bool,
+}
+
+pub fn run_finetune(a: &FinetuneArgs) -> Result<()> {
+    super::finetune::finetune(
+        &super::finetune::FinetuneOptions {
+            base: a.base.clone(),
+            robot: a.robot.clone(),
+            task: a.task.clone(),
+            config: a.config.clone(),
+            method: a.method,
+            options: a.options.clone(),
+            out: a.out.clone(),
+            steps: a.steps,
+            seed: a.seed,
+            device: a.device,
+            checkpoint_every: a.checkpoint_every,
+            resume: a.resume,
+            eval_episodes: a.eval_episodes,
+            eval_deterministic: a.eval_deterministic,
+            progress: true,
+            verbose: true,
+        },
+        &PhysicsFactory,
+    )
+    .map(|_| ())
 }
 
 pub fn run_pretrain(a: &PretrainArgs) -> Result<()> {
@@ -89,6 +173,10 @@ pub fn run_pretrain(a: &PretrainArgs) -> Result<()> {
             checkpoint_every: a.checkpoint_every,
             resume: a.resume,
             progress: true,
+            base: match (&a.base, a.method) {
+                (Some(b), Some(m)) => Some((b.clone(), m, a.options.clone())),
+                _ => None,
+            },
         },
         &PhysicsFactory,
     )?;
@@ -143,6 +231,8 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             episodes: a.episodes,
             device: a.device,
             seed: a.seed,
+            adapter: a.adapter.clone(),
+            sampled: a.sampled,
         },
         &PhysicsFactory,
     )?;

@@ -79,7 +79,7 @@ fn trace_on<B: Backend>(b: &B, path: &Path, o: &TraceOptions) -> Result<Vec<Epis
         robots,
         task,
         obs_norm,
-    } = load_eval_setup(b, path, &o.robots, o.task.as_deref())?;
+    } = load_eval_setup(b, path, None, &o.robots, o.task.as_deref())?;
     let mut policy = DevicePolicy::new(b, model);
     let mut out = Vec::new();
     for (k, file) in robots.iter().enumerate() {

@@ -1,4 +1,4 @@
-//! Launcher of shaders/elementwise.wgsl: add, scale, ReLU backward,
+//! Launcher of shaders/elementwise.wgsl: add, scale, ReLU and its backward,
 //! concat-broadcast and masked token means (chunked over rows or batches
 //! where a tensor exceeds one binding).
 
@@ -17,6 +17,8 @@ const fn k(entry: &'static str) -> Kernel {
 }
 pub const ADD: Kernel = k("add");
 pub const SCALE: Kernel = k("scale");
+pub const RELU: Kernel = k("relu");
+pub const MASK_ROWS: Kernel = k("mask_rows");
 pub const RELU_BACKWARD: Kernel = k("relu_backward");
 pub const CONCAT_BROADCAST: Kernel = k("concat_broadcast");
 pub const CONCAT_DTOK: Kernel = k("concat_broadcast_dtok");
@@ -65,6 +67,38 @@ pub fn add(rt: &Runtime, a: &GpuTensor, b: &GpuTensor) -> GpuTensor {
 pub fn scale(rt: &Runtime, a: &GpuTensor, s: f32) -> GpuTensor {
     let y = rt.alloc(&a.shape);
     flat(rt, &SCALE, a, a, &y, s);
+    y
+}
+
+/// `x · (1 − mask[row])` over rows of `x.numel() / mask.numel()`.
+pub fn mask_rows(rt: &Runtime, x: &GpuTensor, mask: &GpuTensor) -> GpuTensor {
+    let rows = mask.numel();
+    assert!(
+        rows > 0 && x.numel() % rows == 0,
+        "mask_rows: {:?} by a mask of {rows}",
+        x.shape
+    );
+    let c = x.numel() / rows;
+    let y = rt.alloc(&x.shape);
+    for (st, cnt) in rt.row_chunks(rows, &[4 * c, 4, 4 * c], 1) {
+        rt.dispatch(
+            &MASK_ROWS,
+            &params(cnt * c, c, 0, 0, 0.0),
+            &[
+                Slice::rows(x, c, st, cnt),
+                Slice::rows(mask, 1, st, cnt),
+                Slice::rows(&y, c, st, cnt),
+            ],
+            rt.fold((cnt * c).div_ceil(WG as usize)),
+        );
+    }
+    y
+}
+
+/// `max(a, 0)`.
+pub fn relu(rt: &Runtime, a: &GpuTensor) -> GpuTensor {
+    let y = rt.alloc(&a.shape);
+    flat(rt, &RELU, a, a, &y, 0.0);
     y
 }
 

@@ -50,6 +50,15 @@ impl Backend for GpuBackend {
     fn scale(&self, a: &GpuTensor, s: f32) -> GpuTensor {
         elementwise::scale(&self.rt, a, s)
     }
+    fn relu(&self, a: &GpuTensor) -> GpuTensor {
+        elementwise::relu(&self.rt, a)
+    }
+    fn relu_backward(&self, dy: &GpuTensor, y: &GpuTensor) -> GpuTensor {
+        elementwise::relu_backward(&self.rt, dy, y)
+    }
+    fn mask_rows(&self, x: &GpuTensor, mask: &GpuTensor) -> GpuTensor {
+        elementwise::mask_rows(&self.rt, x, mask)
+    }
     fn reshape(&self, a: &GpuTensor, shape: &[usize]) -> GpuTensor {
         assert_eq!(
             a.numel(),

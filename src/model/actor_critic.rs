@@ -153,6 +153,26 @@ impl<B: Backend> ActorCritic<B> {
     pub fn config(&self) -> &ModelConfig {
         &self.cfg
     }
+
+    /// Registers a parameter added after construction (the PEFT methods'
+    /// tensors); its Adam moments are created at its first step.
+    pub fn add_param(&mut self, b: &B, name: &str, data: &[f32], shape: &[usize]) -> ParamId {
+        let id = self.store.add(name, b.upload(data, shape), true);
+        self.moments.push(None);
+        id
+    }
+
+    /// Replaces the values of the given parameters with the checkpoint's
+    /// tensors of the same names (file layout), checking each shape.
+    pub fn load_params(&mut self, b: &B, ck: &Checkpoint, ids: &[ParamId]) -> Result<()> {
+        for &id in ids {
+            let p = self.store.param_mut(id);
+            let t = ck.require_shape(&p.name, &p.file_shape())?;
+            let data = p.from_file(t.data.clone());
+            p.value = b.upload(&data, p.value.shape());
+        }
+        Ok(())
+    }
     pub fn params(&self) -> &ParamStore<B::Tensor> {
         &self.store
     }
@@ -164,6 +184,15 @@ impl<B: Backend> ActorCritic<B> {
     pub fn std(&self) -> f32 {
         self.cfg.std
     }
+    /// Bytes of Adam's moments (two f32 per trainable scalar once stepped).
+    pub fn optimizer_state_bytes(&self) -> usize {
+        self.moments
+            .iter()
+            .flatten()
+            .map(|(m, v)| 4 * (m.numel() + v.numel()))
+            .sum()
+    }
+
     /// Adam steps taken so far.
     pub fn adam_steps(&self) -> u32 {
         self.adam_steps
@@ -322,6 +351,7 @@ impl<B: Backend> ActorCritic<B> {
         grads: &Grads<B::Tensor>,
         cfg: &AdamConfig,
     ) -> Result<B::Tensor> {
+        self.moments.resize_with(self.store.len(), || None);
         for (i, p) in self.store.iter().enumerate() {
             if p.trainable && self.moments[i].is_none() {
                 let s = p.value.shape().to_vec();
@@ -363,11 +393,8 @@ impl<B: Backend> ActorCritic<B> {
     pub fn to_checkpoint(&self, b: &B) -> Checkpoint {
         let mut ck = Checkpoint::new();
         for p in self.store.iter() {
-            let shape = p
-                .file_shape
-                .clone()
-                .unwrap_or_else(|| p.value.shape().to_vec());
-            ck.insert_tensor(&p.name, HostTensor::new(shape, b.download(&p.value)));
+            let data = p.to_file(b.download(&p.value));
+            ck.insert_tensor(&p.name, HostTensor::new(p.file_shape(), data));
         }
         ck.set_metadata(META_NHEAD, self.cfg.heads.to_string());
         ck.set_metadata(
@@ -396,19 +423,31 @@ impl<B: Backend> ActorCritic<B> {
     /// wrong shape or an unexpected `mu_net.`/`v_net.` tensor is an error
     /// naming the file and the key.
     pub fn from_checkpoint(b: &B, ck: &Checkpoint) -> Result<Self> {
+        Self::from_checkpoint_base(b, ck, false)
+    }
+
+    /// `from_checkpoint`, optionally passing over the tensors a PEFT method
+    /// adds (`crate::peft::load_model` attaches and loads those); without
+    /// `skip_peft` such tensors are an error, so a finetuned checkpoint is
+    /// never silently read as its base.
+    pub fn from_checkpoint_base(b: &B, ck: &Checkpoint, skip_peft: bool) -> Result<Self> {
         let cfg = infer_config(ck)?;
         let mut m = Self::new(b, cfg, 0)
             .with_context(|| format!("{}: inconsistent model sizes", ck.origin()))?;
-        for p in m.store.iter_mut() {
-            let shape = p
-                .file_shape
-                .clone()
-                .unwrap_or_else(|| p.value.shape().to_vec());
-            let t = ck.require_shape(&p.name, &shape)?;
-            p.value = b.upload(&t.data, p.value.shape());
-        }
+        let ids: Vec<ParamId> = (0..m.store.len()).collect();
+        m.load_params(b, ck, &ids)?;
         for name in ck.tensors.keys() {
             let ours = name.starts_with("mu_net.") || name.starts_with("v_net.");
+            if ours && is_peft_tensor(name) {
+                if skip_peft {
+                    continue;
+                }
+                bail!(
+                    "{}: tensor {name} belongs to a parameter-efficient method (a finetune \
+                     checkpoint): it loads through the finetune run's metadata",
+                    ck.origin()
+                );
+            }
             if ours && m.store.id(name).is_none() {
                 bail!(
                     "{}: unexpected tensor {name} (not part of the model these shapes describe)",
@@ -446,6 +485,7 @@ impl<B: Backend> ActorCritic<B> {
         self.adam_steps = step
             .parse()
             .with_context(|| format!("{}: metadata {ADAM_STEP_KEY} = {step:?}", ck.origin()))?;
+        self.moments.resize_with(self.store.len(), || None);
         for (i, p) in self.store.iter().enumerate() {
             let (km, kv) = (format!("adam.m.{}", p.name), format!("adam.v.{}", p.name));
             if ck.get(&km).is_none() {
@@ -459,6 +499,15 @@ impl<B: Backend> ActorCritic<B> {
         }
         Ok(())
     }
+}
+
+/// Whether a tensor name is one a PEFT method adds to a net (LoRA factors,
+/// prefix sets, input adapter).
+pub fn is_peft_tensor(name: &str) -> bool {
+    name.contains(".lora_A.")
+        || name.contains(".lora_B.")
+        || name.contains(".prefix.")
+        || name.contains(".input_adapter.")
 }
 
 fn dims2(ck: &Checkpoint, name: &str) -> Result<(usize, usize)> {

@@ -63,7 +63,7 @@ impl LimbEmbedding {
         self.ids().iter().any(|&i| store.trainable(i))
     }
 
-    fn scale(&self) -> f32 {
+    pub fn scale(&self) -> f32 {
         (self.d as f32).sqrt()
     }
 

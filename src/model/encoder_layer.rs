@@ -3,8 +3,12 @@
 //! `x += linear2(ReLU(linear1(LN2(x))))`. No dropout.
 //!
 //! The token stream is kept as `[B·S, d]` rows; attention sees `[B, S, ·]`.
+//! Any of the four linears may carry a LoRA pair (`lora`), which then runs
+//! the `lora` kernel in place of the plain product; its frozen weight gets
+//! dX only, never dW.
 
 use super::init::{self, InitRng};
+use super::lora::{LoraSlot, LoraTarget};
 use super::params::{Grads, ParamId, ParamStore};
 use crate::device::backend::LayerNormSaved;
 use crate::device::{Backend, TensorLike};
@@ -38,6 +42,8 @@ pub struct EncoderLayer {
     pub linear2: (ParamId, ParamId),
     pub d: usize,
     pub heads: usize,
+    /// LoRA pairs, indexed by `LoraTarget as usize`.
+    pub lora: [Option<LoraSlot>; 4],
 }
 
 /// What the forward keeps for the backward.
@@ -52,6 +58,8 @@ pub struct LayerSaved<T> {
     ln2: T,
     ln2_s: LayerNormSaved<T>,
     h: T,
+    /// `x·A [n, r]` of each LoRA linear.
+    xa: [Option<T>; 4],
 }
 
 impl EncoderLayer {
@@ -109,7 +117,22 @@ impl EncoderLayer {
             linear2,
             d,
             heads,
+            lora: [None; 4],
         }
+    }
+
+    fn lora_target(op: Op) -> Option<LoraTarget> {
+        match op {
+            Op::InProj => Some(LoraTarget::InProj),
+            Op::OutProj => Some(LoraTarget::OutProj),
+            Op::Linear1 => Some(LoraTarget::Linear1),
+            Op::Linear2 => Some(LoraTarget::Linear2),
+            Op::Norm1 | Op::Norm2 => None,
+        }
+    }
+
+    fn lora_of(&self, op: Op) -> Option<LoraSlot> {
+        Self::lora_target(op).and_then(|t| self.lora[t as usize])
     }
 
     fn pair(&self, op: Op) -> (ParamId, ParamId) {
@@ -123,19 +146,101 @@ impl EncoderLayer {
         }
     }
 
-    /// Every parameter id, in forward order.
+    /// Every parameter id, in forward order (LoRA pairs after their linear).
     pub fn ids(&self) -> Vec<ParamId> {
         OPS.iter()
             .flat_map(|&o| {
                 let (a, b) = self.pair(o);
-                [a, b]
+                let mut v = vec![a, b];
+                if let Some(l) = self.lora_of(o) {
+                    v.extend([l.a, l.b]);
+                }
+                v
             })
             .collect()
     }
 
     fn op_trainable<T: TensorLike>(&self, store: &ParamStore<T>, op: Op) -> bool {
         let (a, b) = self.pair(op);
-        store.trainable(a) || store.trainable(b)
+        let lora = self
+            .lora_of(op)
+            .is_some_and(|l| store.trainable(l.a) || store.trainable(l.b));
+        store.trainable(a) || store.trainable(b) || lora
+    }
+
+    /// `relu?(x·wᵀ + b [+ s·(x·A)·B])` for one of the four linears; the
+    /// second value is `x·A` when the linear carries LoRA.
+    fn linear_fwd<B: Backend>(
+        &self,
+        b: &B,
+        store: &ParamStore<B::Tensor>,
+        op: Op,
+        x: &B::Tensor,
+        relu: bool,
+    ) -> (B::Tensor, Option<B::Tensor>) {
+        let (w, bias) = self.pair(op);
+        match self.lora_of(op) {
+            Some(l) => {
+                let (y, xa) = b.lora(
+                    x,
+                    store.get(w),
+                    Some(store.get(bias)),
+                    store.get(l.a),
+                    store.get(l.b),
+                    l.scale,
+                );
+                let y = if relu { b.relu(&y) } else { y };
+                (y, Some(xa))
+            }
+            None => (b.linear(x, store.get(w), Some(store.get(bias)), relu), None),
+        }
+    }
+
+    /// Backward of `linear_fwd`: parameter gradients into `grads` for the
+    /// trainable tensors, dx when `want_dx`. `y` is the forward output,
+    /// needed when `relu`.
+    #[allow(clippy::too_many_arguments)]
+    fn linear_bwd<B: Backend>(
+        &self,
+        b: &B,
+        store: &ParamStore<B::Tensor>,
+        op: Op,
+        x: &B::Tensor,
+        y: Option<&B::Tensor>,
+        xa: Option<&B::Tensor>,
+        dy: &B::Tensor,
+        want_dx: bool,
+        grads: &mut Grads<B::Tensor>,
+    ) -> Option<B::Tensor> {
+        let (wi, bi) = self.pair(op);
+        let base_tr = store.trainable(wi) || store.trainable(bi);
+        let relu = y.is_some();
+        let Some(l) = self.lora_of(op) else {
+            let g = b.linear_backward(x, store.get(wi), y, dy, relu, true, want_dx, base_tr);
+            grads.set_pair_if_trainable(store, (wi, bi), g.dw, g.db);
+            return g.dx;
+        };
+        let masked = y.map(|y| b.relu_backward(dy, y));
+        let dz = masked.as_ref().unwrap_or(dy);
+        let xa = xa.expect("LoRA forward keeps x·A");
+        let g = b.lora_backward(
+            x,
+            store.get(wi),
+            store.get(l.a),
+            store.get(l.b),
+            xa,
+            dz,
+            l.scale,
+            want_dx,
+        );
+        grads.set_pair_if_trainable(store, (l.a, l.b), Some(g.da), Some(g.dbm));
+        if base_tr {
+            // The frozen-weight case is the usual one; a trainable base
+            // under LoRA still gets its own gradient.
+            let gb = b.linear_backward(x, store.get(wi), None, dz, false, true, false, true);
+            grads.set_pair_if_trainable(store, (wi, bi), gb.dw, gb.db);
+        }
+        g.dx
     }
 
     pub fn any_trainable<T: TensorLike>(&self, store: &ParamStore<T>) -> bool {
@@ -157,23 +262,30 @@ impl EncoderLayer {
         let d = self.d;
         let p = |id: ParamId| store.get(id);
         let (ln1, ln1_s) = b.layernorm(&x, p(self.norm1.0), p(self.norm1.1));
-        let qkv2 = b.linear(&ln1, p(self.in_proj.0), Some(p(self.in_proj.1)), false);
+        let (qkv2, xa_in) = self.linear_fwd(b, store, Op::InProj, &ln1, false);
         let qkv = b.reshape(&qkv2, &[bsz, seq, 3 * d]);
         drop(qkv2);
         let (ctx3, probs) = b.attention(&qkv, mask, self.heads);
         let ctx = b.reshape(&ctx3, &[bsz * seq, d]);
         drop(ctx3);
-        let attn = b.linear(&ctx, p(self.out_proj.0), Some(p(self.out_proj.1)), false);
+        let (attn, xa_out) = self.linear_fwd(b, store, Op::OutProj, &ctx, false);
         let x1 = b.add(&x, &attn);
         drop(attn);
         let (ln2, ln2_s) = b.layernorm(&x1, p(self.norm2.0), p(self.norm2.1));
-        let (f, h) = b.mlp(
-            &ln2,
-            p(self.linear1.0),
-            p(self.linear1.1),
-            p(self.linear2.0),
-            p(self.linear2.1),
-        );
+        let (f, h, xa_l1, xa_l2) = if self.ffn_has_lora() {
+            let (h, xa1) = self.linear_fwd(b, store, Op::Linear1, &ln2, true);
+            let (f, xa2) = self.linear_fwd(b, store, Op::Linear2, &h, false);
+            (f, h, xa1, xa2)
+        } else {
+            let (f, h) = b.mlp(
+                &ln2,
+                p(self.linear1.0),
+                p(self.linear1.1),
+                p(self.linear2.0),
+                p(self.linear2.1),
+            );
+            (f, h, None, None)
+        };
         let y = b.add(&x1, &f);
         let saved = keep.then_some(LayerSaved {
             x,
@@ -186,8 +298,13 @@ impl EncoderLayer {
             ln2,
             ln2_s,
             h,
+            xa: [xa_in, xa_out, xa_l1, xa_l2],
         });
         (y, saved)
+    }
+
+    fn ffn_has_lora(&self) -> bool {
+        self.lora_of(Op::Linear1).is_some() || self.lora_of(Op::Linear2).is_some()
     }
 
     /// Backward from `dy [B·S, d]`. Parameter gradients go to `grads` for
@@ -215,23 +332,16 @@ impl EncoderLayer {
         }
         let run = |op: Op| tr(op) || below[op as usize];
         let set = |grads: &mut Grads<B::Tensor>,
-                   (wi, bi): (ParamId, ParamId),
+                   pair: (ParamId, ParamId),
                    w: Option<B::Tensor>,
-                   bb: Option<B::Tensor>| {
-            if let (true, Some(w)) = (store.trainable(wi), w) {
-                grads.set(wi, w);
-            }
-            if let (true, Some(bb)) = (store.trainable(bi), bb) {
-                grads.set(bi, bb);
-            }
-        };
+                   bb: Option<B::Tensor>| grads.set_pair_if_trainable(store, pair, w, bb);
 
         // ---- feed-forward branch ----
         let mut dx1_branch: Option<B::Tensor> = None;
         if run(Op::Linear2) {
             let l1_tr = tr(Op::Linear1);
             let l2_tr = tr(Op::Linear2);
-            let dln2 = if l1_tr && l2_tr {
+            let dln2 = if l1_tr && l2_tr && !self.ffn_has_lora() {
                 // Both FFN linears train: the fused backward.
                 let (dx, dw1, db1, dw2, db2) = b.mlp_backward(
                     &s.ln2,
@@ -245,34 +355,30 @@ impl EncoderLayer {
                 set(grads, self.linear1, Some(dw1), Some(db1));
                 dx
             } else {
-                let g2 = b.linear_backward(
+                let dh = self.linear_bwd(
+                    b,
+                    store,
+                    Op::Linear2,
                     &s.h,
-                    p(self.linear2.0),
                     None,
+                    s.xa[LoraTarget::Linear2 as usize].as_ref(),
                     dy,
-                    false,
-                    true,
                     below[Op::Linear2 as usize],
-                    l2_tr,
+                    grads,
                 );
-                set(grads, self.linear2, g2.dw, g2.db);
-                match g2.dx {
-                    Some(dh) => {
-                        let g1 = b.linear_backward(
-                            &s.ln2,
-                            p(self.linear1.0),
-                            Some(&s.h),
-                            &dh,
-                            true,
-                            true,
-                            below[Op::Linear1 as usize],
-                            l1_tr,
-                        );
-                        set(grads, self.linear1, g1.dw, g1.db);
-                        g1.dx
-                    }
-                    None => None,
-                }
+                dh.and_then(|dh| {
+                    self.linear_bwd(
+                        b,
+                        store,
+                        Op::Linear1,
+                        &s.ln2,
+                        Some(&s.h),
+                        s.xa[LoraTarget::Linear1 as usize].as_ref(),
+                        &dh,
+                        below[Op::Linear1 as usize],
+                        grads,
+                    )
+                })
             };
             if let Some(dln2) = dln2 {
                 let g =
@@ -293,36 +399,36 @@ impl EncoderLayer {
         // ---- attention branch ----
         let mut dx_branch: Option<B::Tensor> = None;
         {
-            let go = b.linear_backward(
+            let dctx = self.linear_bwd(
+                b,
+                store,
+                Op::OutProj,
                 &s.ctx,
-                p(self.out_proj.0),
                 None,
+                s.xa[LoraTarget::OutProj as usize].as_ref(),
                 dx1,
-                false,
-                true,
                 below[Op::OutProj as usize],
-                tr(Op::OutProj),
+                grads,
             );
-            set(grads, self.out_proj, go.dw, go.db);
-            if let Some(dctx) = go.dx {
+            if let Some(dctx) = dctx {
                 let dctx3 = b.reshape(&dctx, &[bsz, seq, d]);
                 drop(dctx);
                 let dqkv3 = b.attention_backward(&s.qkv, &s.probs, &dctx3, self.heads);
                 drop(dctx3);
                 let dqkv = b.reshape(&dqkv3, &[bsz * seq, 3 * d]);
                 drop(dqkv3);
-                let gi = b.linear_backward(
+                let dln1 = self.linear_bwd(
+                    b,
+                    store,
+                    Op::InProj,
                     &s.ln1,
-                    p(self.in_proj.0),
                     None,
+                    s.xa[LoraTarget::InProj as usize].as_ref(),
                     &dqkv,
-                    false,
-                    true,
                     below[Op::InProj as usize],
-                    tr(Op::InProj),
+                    grads,
                 );
-                set(grads, self.in_proj, gi.dw, gi.db);
-                if let Some(dln1) = gi.dx {
+                if let Some(dln1) = dln1 {
                     let g =
                         b.layernorm_backward(&s.x, p(self.norm1.0), &s.ln1_s, &dln1, tr(Op::Norm1));
                     set(grads, self.norm1, g.dgamma, g.dbeta);

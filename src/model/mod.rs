@@ -8,7 +8,10 @@ pub mod embedding;
 pub mod encoder_layer;
 pub mod hfield_encoder;
 pub mod init;
+pub mod input_adapter;
+pub mod lora;
 pub mod params;
+pub mod prefix;
 pub mod transformer;
 
 pub use actor_critic::{ActorCritic, Forward, ObsBatch, PpoGrads, PpoMinibatch, PpoScalars};

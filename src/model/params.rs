@@ -17,6 +17,56 @@ pub struct Param<T> {
     /// The shape in a checkpoint when it differs from the in-memory one
     /// (the positional table is `[P, 1, d]` there, `[P, d]` here).
     pub file_shape: Option<Vec<usize>>,
+    /// A matrix stored transposed in files (LoRA factors: `[in, r]` in
+    /// memory for the kernel, peft's `[r, in]` in files).
+    pub file_transposed: bool,
+}
+
+impl<T: TensorLike> Param<T> {
+    /// The file's shape of this parameter.
+    pub fn file_shape(&self) -> Vec<usize> {
+        if let Some(s) = &self.file_shape {
+            return s.clone();
+        }
+        let s = self.value.shape().to_vec();
+        if self.file_transposed {
+            vec![s[1], s[0]]
+        } else {
+            s
+        }
+    }
+
+    /// In-memory values (row-major, in-memory shape) → file layout.
+    pub fn to_file(&self, host: Vec<f32>) -> Vec<f32> {
+        if self.file_transposed {
+            let s = self.value.shape();
+            transpose(&host, s[0], s[1])
+        } else {
+            host
+        }
+    }
+
+    /// File layout → in-memory values.
+    pub fn from_file(&self, host: Vec<f32>) -> Vec<f32> {
+        if self.file_transposed {
+            let s = self.value.shape();
+            transpose(&host, s[1], s[0])
+        } else {
+            host
+        }
+    }
+}
+
+/// `[rows, cols]` → `[cols, rows]`.
+pub fn transpose(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
+    assert_eq!(x.len(), rows * cols, "transpose: length");
+    let mut y = vec![0.0; x.len()];
+    for r in 0..rows {
+        for c in 0..cols {
+            y[c * rows + r] = x[r * cols + c];
+        }
+    }
+    y
 }
 
 /// Parameters in registration order (the model registers them in forward order).
@@ -51,6 +101,7 @@ impl<T: TensorLike> ParamStore<T> {
             value,
             trainable,
             file_shape: None,
+            file_transposed: false,
         });
         self.by_name.insert(name.to_string(), id);
         id
@@ -131,6 +182,28 @@ impl<T> Grads<T> {
     }
     pub fn set(&mut self, id: ParamId, g: T) {
         self.slots[id] = Some(g);
+    }
+    /// `set_if_trainable` for a (weight, bias) or (A, B) pair.
+    pub fn set_pair_if_trainable(
+        &mut self,
+        store: &ParamStore<T>,
+        (w, b): (ParamId, ParamId),
+        gw: Option<T>,
+        gb: Option<T>,
+    ) where
+        T: TensorLike,
+    {
+        self.set_if_trainable(store, w, gw);
+        self.set_if_trainable(store, b, gb);
+    }
+    /// Stores `g` (when computed) for `id` if the parameter trains.
+    pub fn set_if_trainable(&mut self, store: &ParamStore<T>, id: ParamId, g: Option<T>)
+    where
+        T: TensorLike,
+    {
+        if let (true, Some(g)) = (store.trainable(id), g) {
+            self.slots[id] = Some(g);
+        }
     }
     pub fn get(&self, id: ParamId) -> Option<&T> {
         self.slots[id].as_ref()

@@ -122,6 +122,22 @@ impl Backend for CpuBackend {
     fn scale(&self, a: &CpuTensor, s: f32) -> CpuTensor {
         t(elementwise::scale(&a.data, s), &a.shape)
     }
+    fn relu(&self, a: &CpuTensor) -> CpuTensor {
+        t(elementwise::relu(&a.data), &a.shape)
+    }
+    fn relu_backward(&self, dy: &CpuTensor, y: &CpuTensor) -> CpuTensor {
+        assert_eq!(dy.numel(), y.numel(), "relu_backward: dy and y differ");
+        t(super::linear::relu_backward(&y.data, &dy.data), &dy.shape)
+    }
+    fn mask_rows(&self, x: &CpuTensor, mask: &CpuTensor) -> CpuTensor {
+        let rows = mask.numel();
+        assert!(
+            rows > 0 && x.numel() % rows == 0,
+            "mask_rows: {:?} by a mask of {rows}",
+            x.shape
+        );
+        t(elementwise::mask_rows(&x.data, &mask.data), &x.shape)
+    }
     fn reshape(&self, a: &CpuTensor, shape: &[usize]) -> CpuTensor {
         assert_eq!(
             a.numel(),

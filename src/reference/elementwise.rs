@@ -18,6 +18,37 @@ pub fn add<F: Float>(a: &[F], b: &[F]) -> Vec<F> {
     y
 }
 
+/// `x` by rows of `x.len() / mask.len()`, each times `1 − mask[row]`.
+pub fn mask_rows<F: Float>(x: &[F], mask: &[F]) -> Vec<F> {
+    let c = x.len() / mask.len().max(1);
+    let mut y = vec![F::ZERO; x.len()];
+    if c == 0 {
+        return y;
+    }
+    y.par_chunks_mut(c)
+        .zip(x.par_chunks(c))
+        .zip(mask.par_iter())
+        .for_each(|((o, xr), &m)| {
+            let keep = F::ONE - m;
+            for (o, &v) in o.iter_mut().zip(xr) {
+                *o = v * keep;
+            }
+        });
+    y
+}
+
+pub fn relu<F: Float>(a: &[F]) -> Vec<F> {
+    let mut y = vec![F::ZERO; a.len()];
+    y.par_chunks_mut(CHUNK)
+        .zip(a.par_chunks(CHUNK))
+        .for_each(|(o, x)| {
+            for (o, &x) in o.iter_mut().zip(x) {
+                *o = if x > F::ZERO { x } else { F::ZERO };
+            }
+        });
+    y
+}
+
 pub fn scale<F: Float>(a: &[F], s: F) -> Vec<F> {
     let mut y = vec![F::ZERO; a.len()];
     y.par_chunks_mut(CHUNK)

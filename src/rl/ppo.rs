@@ -188,7 +188,11 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
         }
         let mut o = self.env.observe();
         if self.cfg.normalize_obs {
-            self.state.obs_norm.update_and_normalize(&mut o.obs);
+            if self.cfg.update_obs_norm {
+                self.state.obs_norm.update_and_normalize(&mut o.obs);
+            } else {
+                self.state.obs_norm.normalize(&mut o.obs);
+            }
         }
         self.current = Some(o.clone());
         o

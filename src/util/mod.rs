@@ -1,6 +1,7 @@
 //! Small shared helpers: logging, atomic writes, seeded RNGs.
 
 pub mod atomic;
+pub mod progress;
 
 /// Logs to stderr at `RUST_LOG` (default: warnings).
 pub fn init_logging() {

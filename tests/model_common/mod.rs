@@ -129,6 +129,16 @@ impl Backend for Counting {
     fn scale(&self, a: &CpuTensor, s: f32) -> CpuTensor {
         self.inner.scale(a, s)
     }
+    fn mask_rows(&self, x: &CpuTensor, m: &CpuTensor) -> CpuTensor {
+        self.inner.mask_rows(x, m)
+    }
+    fn relu(&self, a: &CpuTensor) -> CpuTensor {
+        self.inner.relu(a)
+    }
+    fn relu_backward(&self, dy: &CpuTensor, y: &CpuTensor) -> CpuTensor {
+        self.hit("relu_backward");
+        self.inner.relu_backward(dy, y)
+    }
     fn reshape(&self, a: &CpuTensor, s: &[usize]) -> CpuTensor {
         self.inner.reshape(a, s)
     }
@@ -163,6 +173,9 @@ impl Backend for Counting {
         self.hit("linear_backward");
         if want_dx {
             self.hit("linear_backward.dx");
+        }
+        if want_dw {
+            self.hit("linear_backward.dw");
         }
         self.inner
             .linear_backward(x, w, y, dy, relu, has_bias, want_dx, want_dw)
@@ -221,6 +234,7 @@ impl Backend for Counting {
         s: f32,
         want_dx: bool,
     ) -> LoraGrads<CpuTensor> {
+        self.hit("lora_backward");
         self.inner.lora_backward(x, w, a, bm, xa, dy, s, want_dx)
     }
     fn prefix_concat(&self, p: &CpuTensor, x: &CpuTensor) -> CpuTensor {

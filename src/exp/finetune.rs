@@ -1,0 +1,515 @@
+//! `morphadapt finetune`: a pretrained base adapted to one robot by online
+//! PPO, training only what the method names, on the run loop `pretrain`
+//! uses (same layout, checkpoints, `--resume`), plus:
+//!
+//! - `RUN/peft.json`: the method, its options and the trainable counts;
+//! - `RUN/adapter/{init,iter_NNNNNN,final}/`: peft-layout adapters, written
+//!   before each checkpoint (every method but e2e and scratch, whose
+//!   checkpoints are the full model);
+//! - `RUN/eval.json`, written last: the final policy's return on the robot.
+//!
+//! The base file is read, never written. Its sizes, task, action std and
+//! observation statistics carry over; the statistics stay fixed, so step 0
+//! acts exactly as the base (with methods that start at it) and an adapter
+//! needs no normaliser of its own.
+
+use super::checkpoint::Checkpoint;
+use super::config::Config;
+use super::eval::{episode_returns, ActionNoise};
+use super::pretrain::{parse_task, EnvFactory, Plan, RunLayout, RunStart, META_TASK};
+use super::run_loop::{refuse_existing, resume_plan};
+use crate::device::{Backend, DeviceArg};
+use crate::model::actor_critic::infer_config;
+use crate::model::ActorCritic;
+use crate::peft::adapter_file::{sha256_file, AdapterConfig, AdapterDir};
+use crate::peft::{self, Counts, Method, MethodOptions, MethodSpec};
+use crate::rl::device_policy::DevicePolicy;
+use crate::rl::ppo::PpoState;
+use crate::rl::state_io;
+use crate::util::atomic::write_atomic;
+use anyhow::{bail, Context, Result};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+pub const META_BASE: &str = "morphadapt.base";
+pub const META_BASE_SHA: &str = "morphadapt.base_sha256";
+
+/// `configs/finetune/{task}.toml`, embedded.
+pub fn default_config(task: &str) -> &'static str {
+    match task {
+        "variable" => include_str!("../../configs/finetune/variable.toml"),
+        "obstacle" => include_str!("../../configs/finetune/obstacle.toml"),
+        _ => include_str!("../../configs/finetune/flat.toml"),
+    }
+}
+
+pub struct FinetuneOptions {
+    pub base: Option<PathBuf>,
+    pub robot: Option<PathBuf>,
+    pub task: Option<String>,
+    pub config: Option<PathBuf>,
+    pub method: Option<Method>,
+    pub options: MethodOptions,
+    pub out: PathBuf,
+    /// Total env steps (overrides the config's).
+    pub steps: Option<usize>,
+    pub seed: Option<u64>,
+    pub device: DeviceArg,
+    pub checkpoint_every: Option<usize>,
+    pub resume: bool,
+    pub eval_episodes: usize,
+    /// Final evaluation at the mean action (default: sampled actions, as
+    /// Metamorph evaluates).
+    pub eval_deterministic: bool,
+    pub progress: bool,
+    /// Print the peft line and the result.
+    pub verbose: bool,
+}
+
+/// `RUN/peft.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PeftRecord {
+    pub method: String,
+    pub options: serde_json::Value,
+    pub trainable_params: usize,
+    pub base_params: usize,
+    pub trainable_ratio: f64,
+    pub base: String,
+    pub base_sha256: String,
+    /// The whole resolved method (what `--resume` re-applies).
+    pub spec: MethodSpec,
+    pub eval_episodes: usize,
+    pub eval_deterministic: bool,
+}
+
+/// `RUN/eval.json`: the finished run's evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EvalRecord {
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub episodes: usize,
+    pub deterministic: bool,
+    pub env_steps: usize,
+}
+
+pub fn peft_json(layout: &RunLayout) -> PathBuf {
+    layout.root.join("peft.json")
+}
+pub fn eval_json(layout: &RunLayout) -> PathBuf {
+    layout.root.join("eval.json")
+}
+pub fn adapter_dir(layout: &RunLayout, tag: &str) -> PathBuf {
+    layout.root.join("adapter").join(tag)
+}
+
+/// A run's start from a base: the base (or, for scratch, a fresh model of
+/// its sizes) with the method applied, and the base's observation
+/// statistics.
+pub struct BaseStart {
+    pub base: PathBuf,
+    pub base_sha: String,
+    pub spec: MethodSpec,
+    pub seed: u64,
+    /// Pretrained prefix tokens (`--prefix-init DIR`), by model name.
+    pub prefix_tokens: Option<Checkpoint>,
+    pub eval_episodes: usize,
+    pub eval_deterministic: bool,
+}
+
+impl BaseStart {
+    pub fn new(base: &Path, spec: MethodSpec, seed: u64) -> Result<Self> {
+        let base = std::fs::canonicalize(base)
+            .with_context(|| format!("--base {}: no such file", base.display()))?;
+        let base_sha = sha256_file(&base)?;
+        let prefix_tokens = match (&spec.method, &spec.prefix_init) {
+            (Method::Prefix, peft::spec::PrefixInit::Dir(d)) => {
+                let a = AdapterDir::load(Path::new(d))
+                    .with_context(|| format!("--prefix-init {d}"))?;
+                a.check_base(&base)
+                    .with_context(|| format!("--prefix-init {d}: pretrained on another base"))?;
+                Some(a.tensors)
+            }
+            _ => None,
+        };
+        Ok(BaseStart {
+            base,
+            base_sha,
+            spec,
+            seed,
+            prefix_tokens,
+            eval_episodes: 32,
+            eval_deterministic: false,
+        })
+    }
+
+    /// The start a run recorded in its `peft.json` (`--resume`); the base
+    /// must still be the file it started from.
+    pub fn from_run(layout: &RunLayout, seed: u64) -> Result<Self> {
+        let rec: PeftRecord = serde_json::from_slice(
+            &std::fs::read(peft_json(layout)).with_context(|| {
+                format!(
+                    "--resume: {} is not a run from a base (no peft.json)",
+                    layout.root.display()
+                )
+            })?,
+        )
+        .with_context(|| format!("{}: malformed", peft_json(layout).display()))?;
+        let mut start = BaseStart::new(Path::new(&rec.base), rec.spec, seed)?;
+        if start.base_sha != rec.base_sha256 {
+            bail!(
+                "--resume: the base {} changed since the run started (sha256 {} then, {} now)",
+                rec.base,
+                rec.base_sha256,
+                start.base_sha
+            );
+        }
+        start.eval_episodes = rec.eval_episodes;
+        start.eval_deterministic = rec.eval_deterministic;
+        Ok(start)
+    }
+
+    /// The base with the method applied, and the base's checkpoint.
+    pub fn model<B: Backend>(&self, b: &B) -> Result<(ActorCritic<B>, Checkpoint)> {
+        let (base, ck) = peft::load_model(b, &self.base)?;
+        let mut m = if self.spec.method == Method::Scratch {
+            ActorCritic::new(b, base.config().clone(), self.seed)?
+        } else {
+            base
+        };
+        peft::apply(b, &mut m, &self.spec, self.seed, self.prefix_tokens.as_ref())?;
+        Ok((m, ck))
+    }
+
+    pub fn record<B: Backend>(&self, model: &ActorCritic<B>) -> PeftRecord {
+        let c = Counts::of(model);
+        PeftRecord {
+            method: self.spec.method.name().to_string(),
+            options: self.spec.options_json(),
+            trainable_params: c.trainable,
+            base_params: c.base,
+            trainable_ratio: c.ratio(),
+            base: self.base.display().to_string(),
+            base_sha256: self.base_sha.clone(),
+            spec: self.spec.clone(),
+            eval_episodes: self.eval_episodes,
+            eval_deterministic: self.eval_deterministic,
+        }
+    }
+
+    fn adapter_config(&self, has_hfield: bool) -> AdapterConfig {
+        AdapterConfig::new(&self.spec, &self.base, &self.base_sha, has_hfield)
+    }
+}
+
+impl RunStart for BaseStart {
+    fn init<B: Backend>(
+        &self,
+        b: &B,
+        cfg: &Config,
+        hfield_dim: usize,
+        obs_dim: usize,
+        robots: usize,
+    ) -> Result<(ActorCritic<B>, PpoState)> {
+        let (m, ck) = self.model(b)?;
+        let mc = m.config();
+        if mc.hfield_dim != hfield_dim {
+            bail!(
+                "{}: the base reads heightfields of length {}, the {} task gives {hfield_dim}",
+                self.base.display(),
+                mc.hfield_dim,
+                cfg.env.task
+            );
+        }
+        let mut state = PpoState::new(&cfg.ppo, obs_dim, robots);
+        if ck.meta(state_io::META_PPO_STATE).is_some() {
+            let base_norm = state_io::load_state(&ck)?.obs_norm;
+            if base_norm.rms.dim() != obs_dim {
+                bail!(
+                    "{}: its observation statistics have {} features, the task gives {obs_dim}",
+                    self.base.display(),
+                    base_norm.rms.dim()
+                );
+            }
+            state.obs_norm = base_norm;
+        }
+        Ok((m, state))
+    }
+
+    fn metadata(&self) -> Vec<(String, String)> {
+        vec![
+            (
+                peft::META_PEFT.to_string(),
+                serde_json::to_string(&self.spec).expect("spec serialises"),
+            ),
+            (META_BASE.to_string(), self.base.display().to_string()),
+            (META_BASE_SHA.to_string(), self.base_sha.clone()),
+        ]
+    }
+
+    fn before_checkpoint<B: Backend>(
+        &self,
+        b: &B,
+        model: &ActorCritic<B>,
+        layout: &RunLayout,
+        tag: &str,
+    ) -> Result<()> {
+        if tag == "init" {
+            let rec = serde_json::to_string_pretty(&self.record(model))?;
+            write_atomic(&peft_json(layout), rec.as_bytes())?;
+        }
+        if self.spec.method.has_adapter() {
+            let cfg = self.adapter_config(model.config().has_hfield());
+            peft::adapter_file::save(b, model, &cfg, &adapter_dir(layout, tag))?;
+        }
+        Ok(())
+    }
+}
+
+/// What a run from a base takes from it: the model sizes, the fixed action
+/// std (part of the policy), and the base's fixed observation statistics.
+pub fn adopt_base(cfg: &mut Config, base: &crate::model::ModelConfig) {
+    cfg.model = base.clone();
+    cfg.ppo.action_std = base.std as f64;
+    cfg.ppo.update_obs_norm = false;
+}
+
+/// Checks a finetune config's `[model]`, if it has one, against the base.
+pub fn check_model_section(text: &str, origin: &str, base: &crate::model::ModelConfig) -> Result<()> {
+    let v: toml::Value = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+    let Some(m) = v.get("model").and_then(|m| m.as_table()) else {
+        return Ok(());
+    };
+    let want = toml::Value::try_from(base).expect("model config serialises");
+    for (k, given) in m {
+        let Some(have) = want.get(k) else { continue };
+        // Decoder and heightfield widths follow the task: sizes only.
+        if matches!(k.as_str(), "decoder_dims" | "hfield_dim" | "hfield_dims") {
+            continue;
+        }
+        let same = match (given.as_float(), have.as_float()) {
+            (Some(a), Some(b)) => (a - b).abs() < 1e-6,
+            _ => given == have,
+        };
+        if !same {
+            bail!("{origin}: model.{k} = {given} disagrees with the base's {have}");
+        }
+    }
+    Ok(())
+}
+
+struct Setup {
+    plan: Plan,
+    start: BaseStart,
+}
+
+fn setup(o: &FinetuneOptions, layout: &RunLayout) -> Result<Setup> {
+    if o.resume {
+        let plan = resume_plan(layout, |cfg| {
+            if let Some(n) = o.steps {
+                cfg.ppo.total_env_steps = n;
+            }
+            if let Some(k) = o.checkpoint_every {
+                cfg.run.checkpoint_every = k;
+            }
+        })?;
+        let start = BaseStart::from_run(layout, plan.cfg.seed)?;
+        return Ok(Setup { plan, start });
+    }
+    let base = o.base.as_ref().context("--base is required")?;
+    let robot = o.robot.as_ref().context("--robot is required")?;
+    let method = o.method.context("--method is required")?;
+    if o.eval_episodes == 0 {
+        bail!("--eval-episodes must be > 0");
+    }
+    refuse_existing(layout)?;
+    let ck = Checkpoint::load(base)?;
+    let mc = infer_config(&ck)?;
+    let task = match &o.task {
+        Some(t) => t.clone(),
+        None => ck.meta(META_TASK).unwrap_or("flat").to_string(),
+    };
+    parse_task(&task)?;
+    let (text, origin) = match &o.config {
+        Some(p) => (
+            std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
+            p.display().to_string(),
+        ),
+        None => (
+            default_config(&task).to_string(),
+            format!("configs/finetune/{task}.toml (built in)"),
+        ),
+    };
+    check_model_section(&text, &origin, &mc)?;
+    let mut cfg = Config::parse(&text, &origin)?;
+    cfg.env.task = task;
+    cfg.env.num_robots = 1;
+    adopt_base(&mut cfg, &mc);
+    if let Some(s) = o.seed {
+        cfg.seed = s;
+    }
+    if let Some(n) = o.steps {
+        cfg.ppo.total_env_steps = n;
+        cfg.run.iterations = None;
+    }
+    if let Some(k) = o.checkpoint_every {
+        cfg.run.checkpoint_every = k;
+    }
+    cfg.validate()
+        .with_context(|| format!("{origin} with the command-line overrides"))?;
+    let robots = super::pretrain::list_robots(std::slice::from_ref(robot))?;
+    if robots.len() != 1 {
+        bail!(
+            "--robot {}: one robot file, not a directory of {}",
+            robot.display(),
+            robots.len()
+        );
+    }
+    let spec = o.options.resolve(method, mc.layers)?;
+    let mut start = BaseStart::new(base, spec, cfg.seed)?;
+    start.eval_episodes = o.eval_episodes;
+    start.eval_deterministic = o.eval_deterministic;
+    Ok(Setup {
+        plan: Plan {
+            cfg,
+            robots,
+            resume_from: None,
+        },
+        start,
+    })
+}
+
+/// What `finetune` reports.
+#[derive(Debug)]
+pub struct FinetuneSummary {
+    pub run: PathBuf,
+    pub peft: PeftRecord,
+    pub eval: EvalRecord,
+    pub train_wall_s: f64,
+}
+
+pub fn finetune<F: EnvFactory>(o: &FinetuneOptions, factory: &F) -> Result<FinetuneSummary> {
+    let layout = RunLayout::new(&o.out);
+    if o.resume && eval_json(&layout).exists() {
+        let peft: PeftRecord = serde_json::from_slice(&std::fs::read(peft_json(&layout))?)?;
+        let eval: EvalRecord = serde_json::from_slice(&std::fs::read(eval_json(&layout))?)
+            .with_context(|| format!("{}: malformed", eval_json(&layout).display()))?;
+        if o.verbose {
+            println!("{} is complete; nothing to do", layout.root.display());
+        }
+        return Ok(FinetuneSummary {
+            run: layout.root.clone(),
+            peft,
+            eval,
+            train_wall_s: 0.0,
+        });
+    }
+    let s = setup(o, &layout)?;
+    match crate::device::select::resolve(o.device)? {
+        crate::device::Resolved::Cpu => {
+            run_on(&crate::reference::CpuBackend::new(), s, &layout, factory, o)
+        }
+        crate::device::Resolved::Wgpu(a) => {
+            run_on(&crate::kernels::GpuBackend::new(a)?, s, &layout, factory, o)
+        }
+    }
+}
+
+fn run_on<B: Backend, F: EnvFactory>(
+    b: &B,
+    s: Setup,
+    layout: &RunLayout,
+    factory: &F,
+    o: &FinetuneOptions,
+) -> Result<FinetuneSummary> {
+    let Setup { plan, start } = s;
+    let robot = plan.robots[0].clone();
+    let task = plan.cfg.env.task.clone();
+    let seed = plan.cfg.seed;
+    let t0 = std::time::Instant::now();
+    let (model, obs_norm, env_steps, record) = if start.spec.method == Method::ZeroShot {
+        let (m, ck) = start.model(b)?;
+        let record = start.record(&m);
+        if o.verbose {
+            eprintln!("{}", Counts::of(&m).line());
+        }
+        std::fs::create_dir_all(&layout.root)
+            .with_context(|| format!("creating {}", layout.root.display()))?;
+        write_atomic(&layout.config(), plan.cfg.to_toml().as_bytes())?;
+        write_atomic(
+            &layout.robots(),
+            serde_json::to_string_pretty(&plan.robots)?.as_bytes(),
+        )?;
+        write_atomic(&peft_json(layout), serde_json::to_string_pretty(&record)?.as_bytes())?;
+        let obs_norm = if ck.meta(state_io::META_PPO_STATE).is_some() {
+            state_io::load_state(&ck)?.obs_norm
+        } else {
+            PpoState::new(&plan.cfg.ppo, m.config().proprio_dim(), 1).obs_norm
+        };
+        (m, obs_norm, 0, record)
+    } else {
+        if o.verbose && plan.resume_from.is_none() {
+            let (m, _) = start.model(b)?;
+            eprintln!("{}", Counts::of(&m).line());
+        }
+        let (summary, m) =
+            super::run_loop::run(b, plan, layout, factory, &start, o.progress)?;
+        let ck = Checkpoint::load(&summary.final_checkpoint)?;
+        let obs_norm = state_io::load_state(&ck)?.obs_norm;
+        let steps = summary.last.as_ref().map_or(0, |l| l.env_steps);
+        let record = start.record(&m);
+        (m, obs_norm, steps, record)
+    };
+    let train_wall_s = t0.elapsed().as_secs_f64();
+    let env = factory.make(
+        std::slice::from_ref(&robot),
+        &task,
+        start.eval_episodes,
+        seed ^ 0x6576_616c,
+    )?;
+    let std = model.std() as f64;
+    let mut policy = DevicePolicy::new(b, model);
+    let noise = (!start.eval_deterministic).then(|| ActionNoise::new(std, seed));
+    let rets = episode_returns(env, &mut policy, &obs_norm, noise)?;
+    let n = rets.len() as f64;
+    let mean = rets.iter().sum::<f64>() / n;
+    let sd = (rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();
+    let steps = if env_steps == 0 {
+        metrics_env_steps(layout).unwrap_or(0)
+    } else {
+        env_steps
+    };
+    let eval = EvalRecord {
+        return_mean: mean,
+        return_std: sd,
+        episodes: rets.len(),
+        deterministic: start.eval_deterministic,
+        env_steps: steps,
+    };
+    write_atomic(&eval_json(layout), serde_json::to_string_pretty(&eval)?.as_bytes())?;
+    if o.verbose {
+        println!(
+            "{}: return {:.1} ± {:.1} over {} episodes ({}), {} env steps; {}",
+            record.method,
+            eval.return_mean,
+            eval.return_std,
+            eval.episodes,
+            if eval.deterministic { "mean actions" } else { "sampled actions" },
+            eval.env_steps,
+            layout.root.display()
+        );
+    }
+    Ok(FinetuneSummary {
+        run: layout.root.clone(),
+        peft: record,
+        eval,
+        train_wall_s,
+    })
+}
+
+/// The env steps of the last metrics row (a run resumed after its training).
+fn metrics_env_steps(layout: &RunLayout) -> Option<usize> {
+    let text = std::fs::read_to_string(layout.metrics()).ok()?;
+    let last = text.lines().rev().find(|l| !l.trim().is_empty())?;
+    let v: serde_json::Value = serde_json::from_str(last).ok()?;
+    v.get("env_steps")?.as_u64().map(|x| x as usize)
+}

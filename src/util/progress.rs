@@ -1,0 +1,16 @@
+//! Progress bars for long commands (indicatif), hidden when stderr is not
+//! a terminal (indicatif's own check), so logs and pipes stay clean.
+
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// A bar of `len` steps counting `what`, with elapsed time and ETA.
+pub fn bar(len: u64, what: &str) -> ProgressBar {
+    let b = ProgressBar::new(len);
+    b.set_style(
+        ProgressStyle::with_template(&format!(
+            "{{bar:30}} {{pos}}/{{len}} {what} {{msg}} [{{elapsed_precise}}, ETA {{eta}}]"
+        ))
+        .expect("valid template"),
+    );
+    b
+}
