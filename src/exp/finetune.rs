@@ -324,21 +324,31 @@ fn setup(o: &FinetuneOptions, layout: &RunLayout) -> Result<Setup> {
     refuse_existing(layout)?;
     let ck = Checkpoint::load(base)?;
     let mc = infer_config(&ck)?;
-    let task = match &o.task {
-        Some(t) => t.clone(),
-        None => ck.meta(META_TASK).unwrap_or("flat").to_string(),
-    };
-    parse_task(&task)?;
-    let (text, origin) = match &o.config {
-        Some(p) => (
+    // --task, else the config file's, else the base's, else flat.
+    let file_text = match &o.config {
+        Some(p) => Some((
             std::fs::read_to_string(p).with_context(|| format!("reading {}", p.display()))?,
             p.display().to_string(),
-        ),
-        None => (
+        )),
+        None => None,
+    };
+    let file_task = match &file_text {
+        Some((text, origin)) => Some(Config::parse(text, origin)?.env.task),
+        None => None,
+    };
+    let task = o
+        .task
+        .clone()
+        .or(file_task)
+        .or_else(|| ck.meta(META_TASK).map(str::to_string))
+        .unwrap_or_else(|| "flat".to_string());
+    parse_task(&task)?;
+    let (text, origin) = file_text.unwrap_or_else(|| {
+        (
             default_config(&task).to_string(),
             format!("configs/finetune/{task}.toml (built in)"),
-        ),
-    };
+        )
+    });
     check_model_section(&text, &origin, &mc)?;
     let mut cfg = Config::parse(&text, &origin)?;
     cfg.env.task = task;
