@@ -337,3 +337,53 @@ fn bad_method_options_and_models_are_refused() {
     assert!(!run.exists());
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn prefix_tokens_pretrained_over_robots_start_a_finetune() {
+    let d = scratch("preprefix");
+    let base = base(&d, Task::Flat, 6);
+    let robots = generate::write_all(
+        &[47, 161]
+            .iter()
+            .map(|&i| generate::random_robot(i, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap())
+            .collect::<Vec<_>>(),
+        &d.join("robots"),
+    )
+    .unwrap();
+    let cfg = config(&d, "flat");
+    let pre = d.join("pre");
+    ok(&[
+        "pretrain", "--base", s(&base), "--method", "prefix", "--prefix-tokens", "2",
+        "--robots", s(&d.join("robots")), "--config", s(&cfg), "--out", s(&pre),
+        "--device", "cpu", "--iterations", "2",
+    ]);
+    let p = json(&pre.join("peft.json"));
+    assert_eq!(p["method"], "prefix");
+    assert_eq!(p["trainable_params"], 2 * 2 * 16, "2 tokens × d 16 × 2 nets");
+    let tokens = Checkpoint::load(&pre.join("adapter/final/adapter_model.safetensors")).unwrap();
+    // the base stayed frozen through the prefix's pretraining
+    let bck = Checkpoint::load(&base).unwrap();
+    let fck = Checkpoint::load(&pre.join("checkpoints/final.safetensors")).unwrap();
+    for (k, t) in &bck.tensors {
+        assert_eq!(fck.get(k).unwrap(), t, "{k}");
+    }
+    let run = d.join("ft");
+    let init = pre.join("adapter/final");
+    ok(&[
+        "finetune", "--base", s(&base), "--robot", s(&robots[0]), "--config", s(&cfg),
+        "--method", "prefix", "--prefix-tokens", "2", "--prefix-init", s(&init), "--out", s(&run),
+        "--device", "cpu", "--eval-episodes", "2", "--steps", "64",
+    ]);
+    let start = Checkpoint::load(&run.join("adapter/init/adapter_model.safetensors")).unwrap();
+    assert_eq!(start.tensors, tokens.tensors, "the finetune starts from the pretrained tokens");
+    // tokens of another shape are refused, naming the option
+    let o = morphadapt(&[
+        "finetune", "--base", s(&base), "--robot", s(&robots[0]), "--config", s(&cfg),
+        "--method", "prefix", "--prefix-tokens", "3", "--prefix-init", s(&init),
+        "--out", s(&d.join("ft3")), "--device", "cpu",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("--prefix-init") && err.contains("[2, 16]"), "{err}");
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -211,3 +211,60 @@ fn copy_dir(from: &Path, to: &Path) {
         std::fs::copy(e.path(), to.join(e.file_name())).unwrap();
     }
 }
+
+#[test]
+fn policy_grad_with_an_adapter_writes_only_the_adapters_tensors() {
+    let d = scratch("grad");
+    let spec = &methods()[0];
+    let (base, dir) = base_and_adapter(&d, Task::Flat, spec);
+    let cfg = tiny_cfg(Task::Flat);
+    let hb = batch(&cfg, 5);
+    let n = hb.bsz;
+    let mut f = Checkpoint::new();
+    f.insert_tensor("proprioceptive", HostTensor::new(vec![n, cfg.proprio_dim()], hb.proprio.clone()));
+    f.insert_tensor("obs_padding_mask", HostTensor::new(vec![n, cfg.max_limbs], hb.obs_mask.clone()));
+    f.insert_tensor("act_padding_mask", HostTensor::new(vec![n, cfg.num_actions()], hb.act_mask.clone()));
+    f.insert_tensor("act", HostTensor::new(vec![n, cfg.num_actions()], hb.act.clone()));
+    for (k, v) in [("logp_old", -3.0f32), ("val", 0.1), ("ret", 0.5), ("adv", 1.0)] {
+        f.insert_tensor(k, HostTensor::new(vec![n, 1], (0..n).map(|i| v + 0.1 * i as f32).collect()));
+    }
+    let batch_file = d.join("batch.safetensors");
+    f.save(&batch_file).unwrap();
+    let out = d.join("grads.safetensors");
+    let (code, err) = morphadapt(&[
+        "policy", "grad", "--checkpoint", base.to_str().unwrap(), "--adapter", dir.to_str().unwrap(),
+        "--batch", batch_file.to_str().unwrap(), "--out", out.to_str().unwrap(), "--device", "cpu",
+    ]);
+    assert_eq!(code, Some(0), "{err}");
+    let g = Checkpoint::load(&out).unwrap();
+    let a = AdapterDir::load(&dir).unwrap();
+    let names: Vec<String> = g.tensors.keys().filter(|k| k.starts_with("base_model.")).cloned().collect();
+    let want: Vec<String> = a.tensors.tensors.keys().map(|k| format!("base_model.model.{k}")).collect();
+    assert_eq!(names, want, "gradients for the adapter's tensors only");
+    for k in ["loss", "pi_loss", "val_loss"] {
+        assert!(g.get(k).is_some(), "{k}");
+    }
+    assert_eq!(g.tensors.len(), want.len() + 5, "adapter tensors, loss scalars, approx_kl, logp");
+    // each in the adapter file's shape (lora_A [r, in], lora_B [out, r])
+    for (k, t) in &a.tensors.tensors {
+        assert_eq!(g.get(&format!("base_model.model.{k}")).unwrap().shape, t.shape, "{k}");
+    }
+    // the same gradients as the model gives (the base frozen)
+    let b = CpuBackend::new();
+    let (mut m, _) = peft::load_with_adapter(&b, &base, Some(&dir)).unwrap();
+    m.params_mut().set_trainable_where(|n| n.contains(".lora_"), true);
+    let dv = upload(&b, &cfg, &hb);
+    let col = |v: f32| b.upload(&(0..n).map(|i| v + 0.1 * i as f32).collect::<Vec<_>>(), &[n, 1]);
+    let (lo, vo, ret, adv) = (col(-3.0), col(0.1), col(0.5), col(1.0));
+    let pg = m.ppo_grads(
+        &b,
+        &morphadapt::model::PpoMinibatch { obs: dv.obs(), act: &dv.act, logp_old: &lo, val_old: &vo, ret: &ret, adv: &adv },
+        &morphadapt::device::backend::PpoLossConfig::default(),
+    );
+    for (id, t) in pg.grads.iter() {
+        let p = m.params().param(id);
+        let got = g.get(&format!("base_model.model.{}", p.name)).unwrap();
+        assert_eq!(got.data, p.to_file(t.data.clone()), "{}", p.name);
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
