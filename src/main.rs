@@ -1,7 +1,7 @@
 //! The `morphadapt` command line: parses arguments and dispatches, nothing else.
 
 use clap::{Parser, Subcommand};
-use morphadapt::{device, exp, kernels, sim};
+use morphadapt::{device, exp, kernels, sim, stats};
 
 #[derive(Parser)]
 #[command(
@@ -36,6 +36,9 @@ enum Cmd {
     Eval(exp::cli::EvalArgs),
     /// The main job: train the quick config end to end and print the evaluation.
     Demo(exp::cli::DemoArgs),
+    /// Statistics of the study: compare two samples, aggregate methods (rliable).
+    #[command(subcommand)]
+    Stats(stats::cli::StatsCmd),
 }
 
 #[derive(Subcommand)]
@@ -62,6 +65,7 @@ fn main() {
         Cmd::Pretrain(a) => exp::cli::run_pretrain(&a),
         Cmd::Eval(a) => exp::cli::run_eval(&a),
         Cmd::Demo(a) => exp::cli::run_demo(&a),
+        Cmd::Stats(c) => stats::cli::run(c),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
