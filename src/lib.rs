@@ -7,6 +7,7 @@
 //! actor-critic, named parameters) → `peft` (the parameter-efficient methods,
 //! adapter files) → `rl` (rollouts, GAE, normalisers, PPO) → `exp`
 //! (pretrain and finetune on one run loop, eval, checkpoints, metrics).
+//! `stats` holds the study's statistics (test choice, rliable aggregates).
 
 pub mod device;
 pub mod exp;
@@ -16,4 +17,5 @@ pub mod peft;
 pub mod reference;
 pub mod rl;
 pub mod sim;
+pub mod stats;
 pub mod util;
