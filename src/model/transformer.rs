@@ -43,7 +43,9 @@ pub struct NetInput<'a, T> {
 pub struct NetSaved<T> {
     /// The adapted observation `[B·S, f]` and the adapter's activations.
     adapter: Option<(T, AdapterSaved<T>)>,
-    layers: Vec<LayerSaved<T>>,
+    /// Per layer; None below the earliest trainable tensor (its backward
+    /// never runs, so its activations are not kept).
+    layers: Vec<Option<LayerSaved<T>>>,
     hfield: Option<StackSaved<T>>,
     dec_in: T,
     dec: StackSaved<T>,
@@ -168,6 +170,7 @@ impl TransformerNet {
             b.reshape(&e, &[bsz, p.m + seq])
         });
         let mut saved_layers = Vec::new();
+        let (below, _) = self.grad_plan(store);
         for (i, l) in self.layers.iter().enumerate() {
             if let Some((p, pid)) = self.prefix.as_ref().and_then(|p| p.at(i).map(|id| (p, id))) {
                 x = prefix_in(b, store.get(pid), &x, bsz, cur_seq, self.d, i > p.layer);
@@ -178,10 +181,8 @@ impl TransformerNet {
             } else {
                 ext_mask.as_ref().expect("prefix mask")
             };
-            let (y, s) = l.forward(b, store, x, mask, bsz, cur_seq, keep);
-            if let Some(s) = s {
-                saved_layers.push(s);
-            }
+            let (y, s) = l.forward(b, store, x, mask, bsz, cur_seq, keep && below[i + 1]);
+            saved_layers.push(s);
             x = y;
         }
         if cur_seq != seq {
@@ -213,6 +214,34 @@ impl TransformerNet {
         (y, saved)
     }
 
+    /// Where the backward goes: `below[i]` — does anything feeding the
+    /// stream into layer i train (its own prefix set excluded)? — for i in
+    /// 0..=L, and `want_in[i]` — is the gradient at layer i's input wanted
+    /// (`below[i]`, or its prefix set trains)? Layer i's backward runs,
+    /// and its activations are kept, exactly when `below[i + 1]`.
+    fn grad_plan<T: TensorLike>(&self, store: &ParamStore<T>) -> (Vec<bool>, Vec<bool>) {
+        let n = self.layers.len();
+        let prefix_tr = |i: usize| {
+            self.prefix
+                .as_ref()
+                .and_then(|p| p.at(i))
+                .is_some_and(|id| store.trainable(id))
+        };
+        let adapter_tr = self
+            .input_adapter
+            .as_ref()
+            .is_some_and(|a| a.any_trainable(store));
+        let mut below = vec![self.embed.any_trainable(store) || adapter_tr; n + 1];
+        let mut want_in = vec![false; n + 1];
+        for i in 0..=n {
+            if i > 0 {
+                below[i] = want_in[i - 1] || self.layers[i - 1].any_trainable(store);
+            }
+            want_in[i] = below[i] || prefix_tr(i);
+        }
+        (below, want_in)
+    }
+
     /// Backward from `dy [B·S, out]`; stops below the earliest trainable
     /// parameter (the embedding's backward runs only when it or the input
     /// adapter trains).
@@ -229,27 +258,7 @@ impl TransformerNet {
         let sh = inp.obs.shape();
         let (bsz, seq, f) = (sh[0], sh[1], sh[2]);
         let n = self.layers.len();
-        let prefix_tr = |i: usize| {
-            self.prefix
-                .as_ref()
-                .and_then(|p| p.at(i))
-                .is_some_and(|id| store.trainable(id))
-        };
-        let adapter_tr = self
-            .input_adapter
-            .as_ref()
-            .is_some_and(|a| a.any_trainable(store));
-        // below[i]: does anything feeding the stream into layer i train
-        // (its prefix set excluded)? want_in[i]: is the gradient at layer i's
-        // input wanted (below[i], or its prefix set trains)?
-        let mut below = vec![self.embed.any_trainable(store) || adapter_tr; n + 1];
-        let mut want_in = vec![false; n + 1];
-        for i in 0..=n {
-            if i > 0 {
-                below[i] = want_in[i - 1] || self.layers[i - 1].any_trainable(store);
-            }
-            want_in[i] = below[i] || prefix_tr(i);
-        }
+        let (below, want_in) = self.grad_plan(store);
         let hf_tr = self.hfield.as_ref().is_some_and(|h| h.any_trainable(store));
         let need_dec_dx = below[n] || hf_tr;
         let ddec =
@@ -286,10 +295,11 @@ impl TransformerNet {
                 return;
             }
             let cur = if i >= k0 { seq + m } else { seq };
+            let ls = saved.layers[i].as_ref().expect("kept: its backward runs");
             match self.layers[i].backward(
                 b,
                 store,
-                &saved.layers[i],
+                ls,
                 &dx,
                 bsz,
                 cur,
@@ -323,6 +333,10 @@ impl TransformerNet {
             None => b.reshape(inp.obs, &[bsz, seq, f]),
         };
         self.embed.backward(b, store, &obs, inp.mask, &dtok, grads);
+        let adapter_tr = self
+            .input_adapter
+            .as_ref()
+            .is_some_and(|a| a.any_trainable(store));
         if let (Some(a), Some((y, s)), true) = (&self.input_adapter, &saved.adapter, adapter_tr) {
             // d(adapted obs) = (dy·(1 − mask))·√d·W_embed: padded limbs'
             // embeddings are zeroed, so their observations get no gradient.
