@@ -49,7 +49,7 @@ pub struct AdapterConfig {
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub r: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub lora_alpha: Option<f32>,
+    pub lora_alpha: Option<f64>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub use_rslora: Option<bool>,
     #[serde(default, skip_serializing_if = "Option::is_none")]

@@ -51,7 +51,7 @@ pub fn attach<B: Backend>(
     rng: &mut InitRng,
 ) {
     let r = spec.rank;
-    let scale = lora_scale(spec.alpha, r, spec.rslora);
+    let scale = lora_scale(spec.alpha as f32, r, spec.rslora);
     for &i in &spec.layers {
         for t in targets(spec) {
             let wname = format!(
@@ -67,7 +67,7 @@ pub fn attach<B: Backend>(
             let (na, nb) = factor_names(net, i, t);
             let bm: Vec<f32> = init::normal(rng, r * out)
                 .into_iter()
-                .map(|v| v * spec.lora_init_std)
+                .map(|v| v * spec.lora_init_std as f32)
                 .collect();
             let a = model.add_param(b, &na, &vec![0.0; inp * r], &[inp, r]);
             let bid = model.add_param(b, &nb, &bm, &[r, out]);

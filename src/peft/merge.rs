@@ -55,7 +55,7 @@ pub fn merge(base: &Path, adapter: &Path) -> Result<Checkpoint> {
                 .tensors
                 .get_mut(&wname)
                 .with_context(|| format!("{}: no tensor {wname}", base.display()))?;
-            let s = lora_scale(alpha, r, rslora) as f64;
+            let s = lora_scale(alpha as f32, r, rslora) as f64;
             for o in 0..dout {
                 for i in 0..din {
                     let mut acc = 0f64;

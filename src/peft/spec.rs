@@ -150,9 +150,9 @@ pub struct MethodSpec {
     pub embedding: EmbedPart,
     pub lora_targets: Vec<LoraGroup>,
     pub rank: usize,
-    pub alpha: f32,
+    pub alpha: f64,
     pub rslora: bool,
-    pub lora_init_std: f32,
+    pub lora_init_std: f64,
     pub adapter_kind: AdapterKind,
     pub adapter_hidden: usize,
     pub prefix_tokens: usize,
@@ -180,14 +180,14 @@ pub struct MethodOptions {
     pub rank: Option<usize>,
     /// LoRA alpha (default 2 × rank).
     #[arg(long)]
-    pub alpha: Option<f32>,
+    pub alpha: Option<f64>,
     /// Scale by alpha/√r instead of alpha/r.
     #[arg(long)]
     #[serde(default)]
     pub rslora: bool,
     /// Std of lora_B's normal init (default 0.01: the paper's variance 1e-4).
     #[arg(long)]
-    pub lora_init_std: Option<f32>,
+    pub lora_init_std: Option<f64>,
     /// direct | residual (default residual).
     #[arg(long, value_enum)]
     pub adapter_kind: Option<AdapterKind>,
@@ -276,7 +276,7 @@ impl MethodOptions {
         if rank == 0 {
             bail!("--rank must be > 0");
         }
-        let alpha = self.alpha.unwrap_or(2.0 * rank as f32);
+        let alpha = self.alpha.unwrap_or(2.0 * rank as f64);
         if !(alpha.is_finite() && alpha > 0.0) {
             bail!("--alpha must be a positive number");
         }
