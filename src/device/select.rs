@@ -104,6 +104,29 @@ pub fn adapters() -> Vec<wgpu::Adapter> {
     list
 }
 
+/// `"llvmpipe (LLVM 15.0.7, 256 bits) [vulkan / software]"`, comma separated;
+/// `"none"` when the list is empty.
+pub fn describe_adapters(list: &[wgpu::Adapter]) -> String {
+    if list.is_empty() {
+        return "none".into();
+    }
+    list.iter()
+        .map(|a| {
+            let d = DeviceInfo::of(a);
+            format!("{} [{} / {}]", d.name, d.backend, d.kind)
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
+/// The wgpu backends searched, as text (`WGPU_BACKEND` or the default set).
+fn backends_name() -> String {
+    match std::env::var("WGPU_BACKEND") {
+        Ok(s) => format!("WGPU_BACKEND={s}"),
+        Err(_) => "Vulkan/Metal/DX12".into(),
+    }
+}
+
 fn desc_backends() -> wgpu::Backends {
     match std::env::var("WGPU_BACKEND") {
         Ok(s) => wgpu::Backends::from_comma_list(&s),
@@ -120,10 +143,13 @@ pub fn resolve(arg: DeviceArg) -> Result<Resolved> {
     let list = adapters();
     match arg {
         DeviceArg::Cpu => unreachable!(),
-        DeviceArg::Gpu => match list.into_iter().find(|a| !is_software(a)) {
-            Some(a) => Ok(Resolved::Wgpu(a)),
-            None => bail!("--device gpu: no hardware GPU adapter found (wgpu sees none through Vulkan/Metal/DX12); use --device software or --device cpu"),
-        },
+        DeviceArg::Gpu => {
+            let found = describe_adapters(&list);
+            match list.into_iter().find(|a| !is_software(a)) {
+                Some(a) => Ok(Resolved::Wgpu(a)),
+                None => bail!("--device gpu: no hardware GPU adapter found; adapters found: {found} (through {}); use --device software or --device cpu", backends_name()),
+            }
+        }
         DeviceArg::Software => match list.into_iter().find(is_software) {
             Some(a) => Ok(Resolved::Wgpu(a)),
             None => bail!("--device software: no software adapter found; install Mesa's Vulkan software driver (Debian/Ubuntu: apt-get install {SOFTWARE_ADAPTER_PACKAGE})"),

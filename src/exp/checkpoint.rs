@@ -11,10 +11,13 @@
 //! Opaque byte strings (a run's saved environment state) are stored as 1-D
 //! U8 tensors (`blobs`), so a checkpoint stays one file written atomically;
 //! safetensors readers elsewhere (PyTorch's) see them as uint8 tensors.
+//! Every other tensor is F32; files are checked before they are trusted
+//! (`checkpoint_header`, and finite values in [`Checkpoint::from_bytes`]).
 
 use anyhow::{bail, Context, Result};
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
+use super::checkpoint_header as header;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -114,38 +117,84 @@ impl Checkpoint {
         self.metadata.get(key).map(|s| s.as_str())
     }
 
-    /// Reads a safetensors file; F32 tensors as they are, F64/F16/BF16
-    /// converted to f32, 1-D U8 tensors as blobs; other dtypes are an error
-    /// naming the key.
+    /// Reads a safetensors file: F32 tensors, and 1-D U8 tensors as blobs.
+    /// Refused, with an error naming the file and the tensor: a header length
+    /// that does not fit the file (checked before the rest is read), a header
+    /// that is not a valid safetensors header, any other dtype, and any NaN or
+    /// infinity (weights, Adam moments, normaliser statistics and inputs are
+    /// all finite in a sound file).
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        use std::io::Read;
+        let md =
+            std::fs::metadata(path).with_context(|| format!("reading {}", path.display()))?;
+        if !md.is_file() {
+            bail!("{}: not a regular file", path.display());
+        }
+        let len = md.len();
+        let mut f =
+            std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+        // the header length first: a hostile one is refused before the rest is read
+        let mut bytes = Vec::new();
+        (&mut f)
+            .take(8)
+            .read_to_end(&mut bytes)
+            .with_context(|| format!("reading {}", path.display()))?;
+        header::header_len(&bytes, len).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        bytes.reserve_exact(len.saturating_sub(8) as usize);
+        f.read_to_end(&mut bytes)
+            .with_context(|| format!("reading {}", path.display()))?;
         Self::from_bytes(&bytes, Some(path.to_path_buf()))
     }
 
+    /// [`Checkpoint::load`] from bytes in memory; `source` names them in errors.
     pub fn from_bytes(bytes: &[u8], source: Option<PathBuf>) -> Result<Self> {
         let origin = source
             .as_ref()
             .map(|p| p.display().to_string())
             .unwrap_or_else(|| "<bytes>".into());
+        let n = header::header_len(bytes, bytes.len() as u64)
+            .map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
+        header::check_header(&bytes[8..8 + n], bytes.len() - 8 - n)
+            .map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
         let (_, meta) = SafeTensors::read_metadata(bytes)
             .map_err(|e| anyhow::anyhow!("{origin}: not a safetensors file: {e:?}"))?;
         let st = SafeTensors::deserialize(bytes)
             .map_err(|e| anyhow::anyhow!("{origin}: not a safetensors file: {e:?}"))?;
         let mut tensors = BTreeMap::new();
         let mut blobs = BTreeMap::new();
-        for (name, view) in st.tensors() {
-            if view.dtype() == Dtype::U8 {
-                if view.shape().len() != 1 {
-                    bail!(
-                        "{origin}: tensor {name} is U8 with shape {:?} (byte strings are 1-D)",
-                        view.shape()
-                    );
+        let mut views = st.tensors();
+        // sorted, so that the first bad tensor reported is the same every time
+        views.sort_by(|a, b| a.0.cmp(&b.0));
+        for (name, view) in views {
+            match view.dtype() {
+                Dtype::U8 => {
+                    if view.shape().len() != 1 {
+                        bail!(
+                            "{origin}: tensor {name} is U8 with shape {:?} (byte strings are 1-D)",
+                            view.shape()
+                        );
+                    }
+                    blobs.insert(name, view.data().to_vec());
                 }
-                blobs.insert(name, view.data().to_vec());
-                continue;
+                Dtype::F32 => {
+                    let data: Vec<f32> = view
+                        .data()
+                        .chunks_exact(4)
+                        .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                        .collect();
+                    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+                        bail!(
+                            "{origin}: tensor {name} holds {} at index {i} of {} (values must be finite)",
+                            data[i],
+                            data.len()
+                        );
+                    }
+                    tensors.insert(name, HostTensor::new(view.shape().to_vec(), data));
+                }
+                other => bail!(
+                    "{origin}: tensor {name} has dtype {other:?}, expected F32 (or U8 for a byte string)"
+                ),
             }
-            let data = to_f32(&view).with_context(|| format!("{origin}: tensor {name}"))?;
-            tensors.insert(name, HostTensor::new(view.shape().to_vec(), data));
         }
         let metadata = meta
             .metadata()
@@ -203,51 +252,6 @@ impl Checkpoint {
     }
 }
 
-fn to_f32(view: &TensorView<'_>) -> Result<Vec<f32>> {
-    let b = view.data();
-    Ok(match view.dtype() {
-        Dtype::F32 => b
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect(),
-        Dtype::F64 => b
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
-            .collect(),
-        Dtype::F16 => b
-            .chunks_exact(2)
-            .map(|c| f16_to_f32(u16::from_le_bytes([c[0], c[1]])))
-            .collect(),
-        Dtype::BF16 => b
-            .chunks_exact(2)
-            .map(|c| f32::from_bits((u16::from_le_bytes([c[0], c[1]]) as u32) << 16))
-            .collect(),
-        other => bail!("dtype {other:?} is not a float type (expected F32)"),
-    })
-}
-
-fn f16_to_f32(h: u16) -> f32 {
-    let sign = ((h >> 15) & 1) as u32;
-    let exp = ((h >> 10) & 0x1f) as i32;
-    let man = (h & 0x3ff) as u32;
-    let v = if exp == 0 {
-        (man as f32) * 2f32.powi(-24)
-    } else if exp == 31 {
-        if man == 0 {
-            f32::INFINITY
-        } else {
-            f32::NAN
-        }
-    } else {
-        (1.0 + man as f32 / 1024.0) * 2f32.powi(exp - 15)
-    };
-    if sign == 1 {
-        -v
-    } else {
-        v
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -282,6 +286,5 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("x.safetensors"), "{e}");
-        assert!((f16_to_f32(0x3c00) - 1.0).abs() < 1e-7);
     }
 }

@@ -157,6 +157,14 @@ impl Default for RunConfig {
 
 pub const TASKS: [&str; 3] = ["flat", "variable", "obstacle"];
 
+/// Largest width of any model dimension a config may ask for (the paper's
+/// widest is 1024); with [`MAX_MODEL_LAYERS`] it keeps the parameter count
+/// from overflowing.
+pub const MAX_MODEL_DIM: usize = 1 << 16;
+pub const MAX_MODEL_LAYERS: usize = 256;
+/// 2^31 parameters: 8 GiB of f32 weights, before Adam's moments.
+pub const MAX_MODEL_PARAMS: usize = 1 << 31;
+
 impl Config {
     pub fn load(path: &Path) -> Result<Self> {
         let text =
@@ -181,18 +189,61 @@ impl Config {
         if !TASKS.contains(&self.env.task.as_str()) {
             bail!("env.task = {:?}: want one of {TASKS:?}", self.env.task);
         }
-        if p.num_envs == 0 || p.timesteps == 0 || p.epochs == 0 || p.minibatch == 0 {
-            bail!("ppo.num_envs, ppo.timesteps, ppo.epochs and ppo.minibatch must be > 0");
+        for (key, v) in [
+            ("num_envs", p.num_envs),
+            ("timesteps", p.timesteps),
+            ("total_env_steps", p.total_env_steps),
+            ("epochs", p.epochs),
+            ("minibatch", p.minibatch),
+        ] {
+            if v == 0 {
+                bail!("ppo.{key} = 0: must be > 0");
+            }
         }
-        if p.minibatch > p.num_envs * p.timesteps {
+        let rollout = p
+            .num_envs
+            .checked_mul(p.timesteps)
+            .with_context(|| "ppo.num_envs · ppo.timesteps overflows")?;
+        // (key, value, lowest allowed, whether the lowest is allowed, highest)
+        for (key, v, lo, lo_ok, hi) in [
+            ("lr", p.lr, 0.0, false, f64::INFINITY),
+            ("adam_eps", p.adam_eps, 0.0, false, f64::INFINITY),
+            ("warmup_factor", p.warmup_factor, 0.0, false, 1.0),
+            ("clip_eps", p.clip_eps, 0.0, false, f64::INFINITY),
+            ("value_clip_eps", p.value_clip_eps, 0.0, false, f64::INFINITY),
+            ("gamma", p.gamma, 0.0, true, 1.0),
+            ("gae_lambda", p.gae_lambda, 0.0, true, 1.0),
+            ("value_coef", p.value_coef, 0.0, true, f64::INFINITY),
+            ("max_grad_norm", p.max_grad_norm, 0.0, false, f64::INFINITY),
+            ("action_std", p.action_std, 0.0, false, f64::INFINITY),
+            ("obs_clip", p.obs_clip, 0.0, false, f64::INFINITY),
+            ("reward_clip", p.reward_clip, 0.0, false, f64::INFINITY),
+        ] {
+            let above = if lo_ok { v >= lo } else { v > lo };
+            if !(v.is_finite() && above && v <= hi) {
+                let low = if lo_ok { "≥" } else { ">" };
+                let high = if hi.is_finite() {
+                    format!(" and ≤ {hi}")
+                } else {
+                    String::new()
+                };
+                bail!("ppo.{key} = {v}: must be finite, {low} {lo}{high}");
+            }
+        }
+        if !p.target_kl.is_finite() {
+            bail!("ppo.target_kl = {}: must be finite", p.target_kl);
+        }
+        if p.minibatch > rollout {
             bail!(
-                "ppo.minibatch = {} is larger than a rollout (num_envs·timesteps = {})",
+                "ppo.minibatch = {} is larger than a rollout (num_envs·timesteps = {rollout})",
                 p.minibatch,
-                p.num_envs * p.timesteps
             );
         }
-        if p.total_env_steps < p.num_envs * p.timesteps {
-            bail!("ppo.total_env_steps is less than one iteration");
+        if p.total_env_steps < rollout {
+            bail!(
+                "ppo.total_env_steps = {} is less than one iteration (num_envs·timesteps = {rollout})",
+                p.total_env_steps
+            );
         }
         if p.entropy_coef != 0.0 {
             bail!(
@@ -210,6 +261,36 @@ impl Config {
             bail!("run.iterations must be > 0");
         }
         self.model.validate()?;
+        self.check_model_size()?;
+        Ok(())
+    }
+
+    /// Sizes far past any trained model are a typo, refused here rather than
+    /// met as an allocation failure (an abort) when the model is built.
+    fn check_model_size(&self) -> Result<()> {
+        let m = &self.model;
+        let mut dims = vec![
+            ("d_model", m.d_model),
+            ("ff", m.ff),
+            ("max_limbs", m.max_limbs),
+            ("limb_obs", m.limb_obs),
+            ("act_per_limb", m.act_per_limb),
+            ("hfield_dim", m.hfield_dim),
+        ];
+        dims.extend(m.decoder_dims.iter().map(|&d| ("decoder_dims", d)));
+        dims.extend(m.hfield_dims.iter().map(|&d| ("hfield_dims", d)));
+        for (k, v) in dims {
+            if v > MAX_MODEL_DIM {
+                bail!("model.{k} = {v}: more than {MAX_MODEL_DIM}");
+            }
+        }
+        if m.layers > MAX_MODEL_LAYERS || m.decoder_dims.len() > MAX_MODEL_LAYERS || m.hfield_dims.len() > MAX_MODEL_LAYERS {
+            bail!("model: more than {MAX_MODEL_LAYERS} layers");
+        }
+        let n = m.param_count();
+        if n > MAX_MODEL_PARAMS {
+            bail!("model: {n} parameters, more than {MAX_MODEL_PARAMS}");
+        }
         Ok(())
     }
 

@@ -2,6 +2,7 @@
 
 pub mod bench_train;
 pub mod checkpoint;
+pub mod checkpoint_header;
 pub mod cli;
 pub mod config;
 pub mod demo;

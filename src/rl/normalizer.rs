@@ -45,6 +45,12 @@ impl RunningMeanStd {
             );
         }
         let dim = (s.len() - 1) / 2;
+        if let Some(i) = s.iter().position(|v| !v.is_finite()) {
+            anyhow::bail!("running mean/std state holds {} at index {i}", s[i]);
+        }
+        if s[0] <= 0.0 || s[1 + dim..].iter().any(|&v| v < 0.0) {
+            anyhow::bail!("running mean/std state has a count ≤ 0 or a negative variance");
+        }
         Ok(RunningMeanStd {
             count: s[0],
             mean: s[1..1 + dim].to_vec(),
@@ -258,5 +264,8 @@ mod tests {
         let back = RunningMeanStd::from_state(&n.rms.to_state()).unwrap();
         assert_eq!(back, n.rms);
         assert!(RunningMeanStd::from_state(&[1.0, 2.0]).is_err());
+        assert!(RunningMeanStd::from_state(&[1.0, f64::NAN, 1.0]).is_err());
+        assert!(RunningMeanStd::from_state(&[1.0, 0.0, -1.0]).is_err());
+        assert!(RunningMeanStd::from_state(&[0.0, 0.0, 1.0]).is_err());
     }
 }

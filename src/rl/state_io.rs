@@ -19,7 +19,7 @@ use super::normalizer::{ObsNormalizer, RewardNormalizer, RunningMeanStd};
 use super::ppo::PpoState;
 use super::robot_sampler::RobotSampler;
 use crate::exp::checkpoint::{Checkpoint, HostTensor};
-use anyhow::{Context, Result};
+use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
 pub const META_PPO_STATE: &str = "morphadapt.ppo_state";
@@ -135,16 +135,33 @@ pub fn load_state(ck: &Checkpoint) -> Result<PpoState> {
     })?;
     let s: Saved = serde_json::from_str(text)
         .with_context(|| format!("{}: metadata {META_PPO_STATE} is malformed", ck.origin()))?;
+    let bad = |what: &str| format!("{}: metadata {META_PPO_STATE}: {what}", ck.origin());
+    let obs_rms = RunningMeanStd::from_state(&unbits(&s.obs_rms)).with_context(|| bad("obs_rms"))?;
+    let rew_rms = RunningMeanStd::from_state(&unbits(&s.rew_rms)).with_context(|| bad("rew_rms"))?;
+    let rew_ret = unbits(&s.rew_ret);
+    if rew_ret.iter().any(|v| !v.is_finite()) {
+        bail!("{}", bad("rew_ret holds a NaN or infinity"));
+    }
+    let (obs_clip, rew_clip) = (f64::from_bits(s.obs_clip), f64::from_bits(s.rew_clip));
+    let gamma = f64::from_bits(s.rew_gamma);
+    if !(obs_clip > 0.0 && rew_clip > 0.0 && (0.0..=1.0).contains(&gamma)) {
+        bail!(
+            "{}",
+            bad(&format!(
+                "obs_clip {obs_clip}, rew_clip {rew_clip}, gamma {gamma}: clips must be > 0, gamma in [0, 1]"
+            ))
+        );
+    }
     Ok(PpoState {
         obs_norm: ObsNormalizer {
-            rms: RunningMeanStd::from_state(&unbits(&s.obs_rms))?,
-            clip: f64::from_bits(s.obs_clip),
+            rms: obs_rms,
+            clip: obs_clip,
         },
         rew_norm: RewardNormalizer {
-            rms: RunningMeanStd::from_state(&unbits(&s.rew_rms))?,
-            ret: unbits(&s.rew_ret),
-            gamma: f64::from_bits(s.rew_gamma),
-            clip: f64::from_bits(s.rew_clip),
+            rms: rew_rms,
+            ret: rew_ret,
+            gamma,
+            clip: rew_clip,
         },
         sampler: s.sampler,
         iteration: s.iteration,

@@ -183,6 +183,7 @@ fn compile(text: &str, file: &str) -> Result<Morphology> {
             root.tag_name().name()
         );
     }
+    check_file_references(root)?;
     let degree = match root
         .children()
         .find(|n| n.has_tag_name("compiler"))
@@ -255,6 +256,55 @@ fn compile(text: &str, file: &str) -> Result<Morphology> {
         total_mass,
         timestep,
     })
+}
+
+/// Attributes that name other files or directories (MuJoCo's `<include>`,
+/// assets and the compiler's asset directories).
+const PATH_ATTRS: [&str; 4] = ["file", "meshdir", "texturedir", "assetdir"];
+
+/// A UNIMAL robot is one self-contained file: no element may pull in another
+/// file (`<include>` is refused), and no path may point outside the robot
+/// file's directory. Nothing named here is ever opened; the check is on the
+/// text of the path alone.
+pub fn check_file_references(root: Node) -> Result<()> {
+    for n in root.descendants().filter(|n| n.is_element()) {
+        for attr in PATH_ATTRS {
+            if let Some(v) = n.attribute(attr) {
+                if leaves_directory(v) {
+                    bail!(
+                        "{}: {attr}=\"{v}\" points outside the robot file's directory; refused, not read",
+                        here(n)
+                    );
+                }
+            }
+        }
+        if n.has_tag_name("include") {
+            bail!(
+                "{}: <include> is not supported (a UNIMAL robot is one file); not read",
+                here(n)
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Whether a relative path climbs above its starting directory, or the
+/// path is absolute (judged on the text alone, never on the file system).
+fn leaves_directory(p: &str) -> bool {
+    use std::path::Component;
+    let mut depth: i64 = 0;
+    for c in Path::new(p).components() {
+        match c {
+            Component::Prefix(_) | Component::RootDir => return true,
+            Component::CurDir => {}
+            Component::ParentDir => depth -= 1,
+            Component::Normal(_) => depth += 1,
+        }
+        if depth < 0 {
+            return true;
+        }
+    }
+    false
 }
 
 struct Builder<'d> {
@@ -541,11 +591,21 @@ impl<'d> Builder<'d> {
         };
         // An explicit mass overrides density (MuJoCo's rule).
         geom.density = match r.get("mass") {
-            Some(_) => r.scalar("mass", 0.0)? / geom.volume(),
+            Some(_) => {
+                let mass = r.scalar("mass", 0.0)?;
+                if mass <= 0.0 {
+                    bail!("{}: geom mass {mass} must be positive", here(el));
+                }
+                mass / geom.volume()
+            }
             None => r.scalar("density", 1000.0)?,
         };
         if geom.density <= 0.0 {
-            bail!("{}: geom density must be positive", here(el));
+            bail!(
+                "{}: geom density {} must be positive",
+                here(el),
+                geom.density
+            );
         }
         Ok(geom)
     }
@@ -626,4 +686,19 @@ fn normalize_quat(node: Node, v: &[f64]) -> Result<[f64; 4]> {
         bail!("{}: quat has zero length", here(node));
     }
     Ok([v[0] / n, v[1] / n, v[2] / n, v[3] / n])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::leaves_directory;
+
+    #[test]
+    fn paths_that_leave_the_directory() {
+        for p in ["/etc/passwd", "..", "../x.xml", "a/../../x", "./../x", "a/b/../../../c"] {
+            assert!(leaves_directory(p), "{p}");
+        }
+        for p in ["x.xml", "./a/b.stl", "a/../b", "a/b/../c", "", "..a/b"] {
+            assert!(!leaves_directory(p), "{p}");
+        }
+    }
 }

@@ -12,4 +12,5 @@ pub mod physics;
 pub mod rollout;
 pub mod task;
 pub mod terrain;
+pub mod testset;
 pub mod vec_env;

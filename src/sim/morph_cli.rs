@@ -1,4 +1,4 @@
-//! `morphadapt morph inspect|generate`.
+//! `morphadapt morph inspect|generate|testset`.
 use super::generate::{self, VariantKind};
 use super::mjcf;
 use super::morphology::Morphology;
@@ -32,6 +32,19 @@ pub enum MorphCmd {
         variants: Option<VariantKind>,
         #[arg(long, requires = "variants")]
         of: Option<PathBuf>,
+    },
+    /// Write the six-robot adaptation test set: four held-out robots with
+    /// different limb trees, a kinematic variant of one and a dynamic variant
+    /// of another (OUT/xml/1..6.xml, OUT/metadata/, OUT/testset.json).
+    Testset {
+        /// Held-out robots (DIR/xml/*.xml with DIR/metadata/, or DIR/*.xml).
+        #[arg(long)]
+        holdout: PathBuf,
+        /// A new or empty directory.
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
     },
 }
 
@@ -170,6 +183,24 @@ pub fn run_morph(cmd: MorphCmd) -> Result<()> {
                 written.len(),
                 out.display()
             );
+            Ok(())
+        }
+        MorphCmd::Testset { holdout, out, seed } => {
+            let set = super::testset::write_testset(&holdout, &out, seed)?;
+            for r in &set.robots {
+                let what = match r.variant_of {
+                    Some(n) => format!("{} variant of {n}", r.kind),
+                    None => "held out".into(),
+                };
+                println!(
+                    "{}: {} ({what}; from {}, {} limbs, {} dof)",
+                    r.number,
+                    out.join(&r.file).display(),
+                    r.source.display(),
+                    r.num_limbs,
+                    r.dof
+                );
+            }
             Ok(())
         }
     }

@@ -153,9 +153,12 @@ impl RobotTemplate {
     /// Build from MJCF text; `path` is only used for messages and includes.
     pub fn from_str(xml: &str, path: &Path) -> Result<Self> {
         let ctx = || format!("{}: not a loadable MJCF robot", path.display());
-        roxmltree::Document::parse(xml)
+        let doc = roxmltree::Document::parse(xml)
             .map_err(|e| anyhow::anyhow!("{e}"))
             .with_context(ctx)?;
+        // rapier3d-mjcf would follow <include> and asset paths: refuse them first
+        super::mjcf::check_file_references(doc.root_element())
+            .with_context(|| format!("robot file {}", path.display()))?;
         let base = path.parent().unwrap_or(Path::new("."));
         let mut options = MjcfLoaderOptions::default();
         // No contacts across a joint (Metamorph enables filterparent); a

@@ -5,14 +5,17 @@ use anyhow::{Context, Result};
 use std::io::Write;
 use std::path::Path;
 
-/// Writes `bytes` to `path` atomically (same directory, then rename).
+/// Writes `bytes` to `path` atomically (same directory, then rename). On any
+/// failure the previous file at `path`, if there was one, is left as it was
+/// and the temporary file is removed; a full disk (ENOSPC, EDQUOT) is said
+/// in those words: "no space left on device writing PATH".
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let dir = path
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
     std::fs::create_dir_all(dir)
-        .with_context(|| format!("creating directory {}", dir.display()))?;
+        .map_err(|e| io_error(e, "creating directory", dir))?;
     let name = path
         .file_name()
         .with_context(|| format!("{} has no file name", path.display()))?;
@@ -21,16 +24,45 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         name.to_string_lossy(),
         std::process::id()
     ));
-    {
-        let mut f =
-            std::fs::File::create(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
-        f.write_all(bytes)
-            .with_context(|| format!("writing {}", tmp.display()))?;
-        f.sync_all().ok();
+    let result = write_synced(&tmp, bytes)
+        .map_err(|e| io_error(e, "writing", path))
+        .and_then(|()| {
+            std::fs::rename(&tmp, path).map_err(|e| io_error(e, "renaming a new file to", path))
+        });
+    if result.is_err() {
+        std::fs::remove_file(&tmp).ok();
     }
-    std::fs::rename(&tmp, path)
-        .with_context(|| format!("renaming {} to {}", tmp.display(), path.display()))?;
-    Ok(())
+    result
+}
+
+fn write_synced(tmp: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut f = std::fs::File::create(tmp)?;
+    f.write_all(bytes)?;
+    // some file systems report a full disk only here
+    match f.sync_all() {
+        Err(e) if matches!(e.raw_os_error(), Some(libc::EINVAL) | Some(libc::ENOTSUP)) => Ok(()),
+        r => r,
+    }
+}
+
+/// `no space left on device writing PATH`, or `writing PATH: <error>`.
+fn io_error(e: std::io::Error, doing: &str, path: &Path) -> anyhow::Error {
+    let full = matches!(e.raw_os_error(), Some(libc::ENOSPC) | Some(libc::EDQUOT));
+    if full {
+        let kept = if path.is_file() {
+            " (the previous file is kept)"
+        } else {
+            ""
+        };
+        let what = if e.raw_os_error() == Some(libc::EDQUOT) {
+            "disk quota exceeded"
+        } else {
+            "no space left on device"
+        };
+        anyhow::anyhow!("{what} {doing} {}{kept}", path.display())
+    } else {
+        anyhow::Error::new(e).context(format!("{doing} {}", path.display()))
+    }
 }
 
 #[cfg(test)]

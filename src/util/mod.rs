@@ -1,6 +1,9 @@
-//! Small shared helpers: logging, atomic writes, seeded RNGs.
+//! Small shared helpers: logging, atomic writes, the run-directory lock,
+//! stop signals.
 
 pub mod atomic;
+pub mod run_lock;
+pub mod signals;
 
 /// Logs to stderr at `RUST_LOG` (default: warnings).
 pub fn init_logging() {

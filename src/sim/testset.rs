@@ -1,0 +1,314 @@
+//! The adaptation test set: six robots numbered 1–6 drawn from a held-out
+//! directory. Robots 1–4 are held-out robots with four different limb trees;
+//! robot 5 is a kinematic variant of one of them and robot 6 a dynamic
+//! variant of another (the generator's variants, exactly what
+//! `morph generate --variants KIND --of SOURCE --seed S --count 1` writes).
+//!
+//! Written in the generator's layout, `OUT/xml/N.xml` and
+//! `OUT/metadata/N.json`, plus `OUT/testset.json` saying where each came
+//! from. The choice depends only on the seed and the sorted file list. The
+//! whole directory is built beside OUT and renamed into place, so OUT is
+//! either absent, or complete.
+
+use super::generate::{self, Design, VariantKind};
+use super::mjcf;
+use super::morphology::Morphology;
+use super::vec_env::list_robot_files;
+use crate::util::atomic::write_atomic;
+use anyhow::{bail, Context, Result};
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+
+/// Held-out robots in a test set.
+pub const HELD_OUT: usize = 4;
+
+/// One robot of `testset.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TestRobot {
+    /// 1–6.
+    pub number: usize,
+    /// Relative to OUT: `xml/N.xml`.
+    pub file: String,
+    /// Relative to OUT: `metadata/N.json`.
+    pub metadata: String,
+    /// The held-out file it is, or that it is a variant of.
+    pub source: PathBuf,
+    /// `held_out`, `kinematic` or `dynamic`.
+    pub kind: String,
+    /// For a variant: the number of the held-out robot it varies.
+    pub variant_of: Option<usize>,
+    /// [`limb_tree`] of the robot (a variant shares its base's).
+    pub limb_tree: String,
+    pub num_limbs: usize,
+    pub dof: usize,
+}
+
+/// `OUT/testset.json`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TestSet {
+    pub seed: u64,
+    pub holdout: PathBuf,
+    pub robots: Vec<TestRobot>,
+}
+
+/// The limb tree's shape, independent of body names, numbers and child
+/// order: each body is `(` its children's codes, sorted, `)` (the AHU
+/// encoding of the rooted tree at the torso). Two robots have the same limb
+/// tree exactly when their codes are equal.
+pub fn limb_tree(m: &Morphology) -> String {
+    fn code(m: &Morphology, i: usize) -> String {
+        let mut kids: Vec<String> = (0..m.bodies.len())
+            .filter(|&c| m.bodies[c].parent == Some(i))
+            .map(|c| code(m, c))
+            .collect();
+        kids.sort();
+        format!("({})", kids.concat())
+    }
+    code(m, 0)
+}
+
+/// One robot to write: its text, its metadata text and its record.
+struct Entry {
+    xml: String,
+    metadata: String,
+    record: TestRobot,
+}
+
+/// A held-out robot: its file, parsed morphology and limb tree.
+struct Candidate {
+    path: PathBuf,
+    morph: Morphology,
+    tree: String,
+}
+
+/// Chooses and builds the test set in memory (nothing is written).
+fn build(holdout: &Path, seed: u64) -> Result<(TestSet, Vec<Entry>)> {
+    let files = list_robot_files(holdout)?;
+    let mut cands = files
+        .iter()
+        .map(|p| {
+            let morph = mjcf::load(p)?;
+            let tree = limb_tree(&morph);
+            Ok(Candidate {
+                path: p.clone(),
+                morph,
+                tree,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    cands.shuffle(&mut rng);
+    let mut chosen: Vec<Candidate> = Vec::new();
+    for c in cands {
+        if chosen.len() < HELD_OUT && chosen.iter().all(|h| h.tree != c.tree) {
+            chosen.push(c);
+        }
+    }
+    if chosen.len() < HELD_OUT {
+        bail!(
+            "holdout directory {}: its {} robots have {} different limb trees, a test set needs {HELD_OUT}",
+            holdout.display(),
+            files.len(),
+            chosen.len()
+        );
+    }
+
+    let mut entries = Vec::new();
+    for (k, c) in chosen.iter().enumerate() {
+        let number = k + 1;
+        let xml = std::fs::read_to_string(&c.path)
+            .with_context(|| format!("robot file {}: cannot read", c.path.display()))?;
+        entries.push(Entry {
+            xml,
+            metadata: held_out_metadata(&c.path, &c.morph)?,
+            record: record(number, &c.path, "held_out", None, c),
+        });
+    }
+
+    // The variants' bases: two different held-out robots, drawn by the
+    // seed, among those whose UNIMAL design can be recovered.
+    let mut order: Vec<usize> = (0..HELD_OUT).collect();
+    order.shuffle(&mut rng);
+    let mut used = None;
+    for (number, kind) in [(5, VariantKind::Kinematic), (6, VariantKind::Dynamic)] {
+        let mut made = None;
+        let mut why = Vec::new();
+        for &b in order.iter().filter(|&&b| Some(b) != used) {
+            match generate::variant_robots(&chosen[b].path, kind, 1, seed) {
+                Ok(mut v) => {
+                    made = Some((b, v.remove(0)));
+                    break;
+                }
+                Err(e) => why.push(format!("{e:#}")),
+            }
+        }
+        let Some((b, g)) = made else {
+            bail!(
+                "holdout directory {}: no held-out robot left to make a {kind:?} variant of: {}",
+                holdout.display(),
+                why.join("; ")
+            );
+        };
+        used = Some(b);
+        let base = &chosen[b];
+        let kind_name = match kind {
+            VariantKind::Kinematic => "kinematic",
+            VariantKind::Dynamic => "dynamic",
+        };
+        let mut metadata = serde_json::to_string_pretty(&g.metadata)?;
+        metadata.push('\n');
+        let mut rec = record(number, &base.path, kind_name, Some(b + 1), base);
+        let m = mjcf::parse(&g.xml, &format!("variant {number}"))?;
+        rec.num_limbs = m.num_limbs;
+        rec.dof = m.dof;
+        entries.push(Entry {
+            xml: g.xml,
+            metadata,
+            record: rec,
+        });
+    }
+    let set = TestSet {
+        seed,
+        holdout: holdout.to_path_buf(),
+        robots: entries.iter().map(|e| e.record.clone()).collect(),
+    };
+    Ok((set, entries))
+}
+
+fn record(
+    number: usize,
+    source: &Path,
+    kind: &str,
+    variant_of: Option<usize>,
+    c: &Candidate,
+) -> TestRobot {
+    TestRobot {
+        number,
+        file: format!("xml/{number}.xml"),
+        metadata: format!("metadata/{number}.json"),
+        source: source.to_path_buf(),
+        kind: kind.into(),
+        variant_of,
+        limb_tree: c.tree.clone(),
+        num_limbs: c.morph.num_limbs,
+        dof: c.morph.dof,
+    }
+}
+
+/// The held-out file's own metadata (`DIR/metadata/NAME.json`) as it is,
+/// else the metadata of its recovered design.
+fn held_out_metadata(xml: &Path, m: &Morphology) -> Result<String> {
+    if generate::read_metadata_beside(xml)?.is_some() {
+        let p = xml
+            .parent()
+            .and_then(Path::parent)
+            .expect("metadata was found beside it")
+            .join("metadata")
+            .join(xml.file_stem().expect("a file name"))
+            .with_extension("json");
+        return std::fs::read_to_string(&p)
+            .with_context(|| format!("metadata file {}: cannot read", p.display()));
+    }
+    let d = Design::from_morphology(m, None).with_context(|| {
+        format!(
+            "robot file {}: no metadata beside it and its UNIMAL design cannot be recovered",
+            xml.display()
+        )
+    })?;
+    let mut s = serde_json::to_string_pretty(&d.metadata())?;
+    s.push('\n');
+    Ok(s)
+}
+
+/// Builds the test set from `holdout` and writes it to `out`, which must not
+/// exist or be empty. Returns what `testset.json` says.
+pub fn write_testset(holdout: &Path, out: &Path, seed: u64) -> Result<TestSet> {
+    if out.exists() {
+        let empty = out.is_dir()
+            && std::fs::read_dir(out)
+                .with_context(|| format!("reading {}", out.display()))?
+                .next()
+                .is_none();
+        if !empty {
+            bail!(
+                "{} exists and is not empty; a test set is written only into a new or empty directory",
+                out.display()
+            );
+        }
+    }
+    let (set, entries) = build(holdout, seed)?;
+    let name = out
+        .file_name()
+        .with_context(|| format!("{} has no directory name", out.display()))?;
+    let parent = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(parent)
+        .with_context(|| format!("creating directory {}", parent.display()))?;
+    let tmp = parent.join(format!(
+        ".{}.tmp{}",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let staged = stage(&tmp, &set, &entries);
+    let moved = staged.and_then(|()| {
+        std::fs::rename(&tmp, out)
+            .with_context(|| format!("renaming {} to {}", tmp.display(), out.display()))
+    });
+    if moved.is_err() {
+        std::fs::remove_dir_all(&tmp).ok();
+    }
+    moved?;
+    Ok(set)
+}
+
+fn stage(tmp: &Path, set: &TestSet, entries: &[Entry]) -> Result<()> {
+    if tmp.exists() {
+        std::fs::remove_dir_all(tmp).with_context(|| format!("removing {}", tmp.display()))?;
+    }
+    for e in entries {
+        write_atomic(&tmp.join(&e.record.file), e.xml.as_bytes())?;
+        write_atomic(&tmp.join(&e.record.metadata), e.metadata.as_bytes())?;
+    }
+    let mut js = serde_json::to_string_pretty(set)?;
+    js.push('\n');
+    write_atomic(&tmp.join("testset.json"), js.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tree(parents: &[Option<usize>]) -> String {
+        let mut m = mjcf::parse(
+            &generate::random_robot(0, 1).unwrap().xml,
+            "t.xml",
+        )
+        .unwrap();
+        let b0 = m.bodies[0].clone();
+        m.bodies = parents
+            .iter()
+            .map(|&p| {
+                let mut b = b0.clone();
+                b.parent = p;
+                b
+            })
+            .collect();
+        limb_tree(&m)
+    }
+
+    #[test]
+    fn limb_trees_ignore_child_order_and_see_shape() {
+        // torso with a chain of two and a single limb, children in either order
+        let a = tree(&[None, Some(0), Some(1), Some(0)]);
+        let b = tree(&[None, Some(0), Some(0), Some(2)]);
+        assert_eq!(a, b);
+        assert_eq!(a, "((())())");
+        // three limbs on the torso is another tree
+        assert_ne!(a, tree(&[None, Some(0), Some(0), Some(0)]));
+    }
+}

@@ -1,0 +1,229 @@
+//! `morph testset`: six robots, four held-out ones with different limb trees
+//! and two variants made exactly as `morph generate --variants` makes them;
+//! deterministic; refuses a non-empty OUT and a holdout without four limb
+//! trees, writing nothing.
+
+use morphadapt::sim::mjcf;
+use morphadapt::sim::testset::{limb_tree, TestSet};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("morphadapt-ts-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    d
+}
+
+fn bin(args: &[&str], paths: &[(&str, &Path)]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_morphadapt"));
+    c.args(args);
+    for (flag, p) in paths {
+        c.arg(flag).arg(p);
+    }
+    c.output().unwrap()
+}
+
+/// Generated robots standing in for a held-out directory.
+fn holdout(name: &str, count: usize, seed: u64) -> PathBuf {
+    let d = tmp(name);
+    let o = bin(
+        &["morph", "generate", "--count", &count.to_string(), "--seed", &seed.to_string()],
+        &[("--out", &d)],
+    );
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    d
+}
+
+fn testset(h: &Path, out: &Path, seed: u64) -> Output {
+    bin(
+        &["morph", "testset", "--seed", &seed.to_string()],
+        &[("--holdout", h), ("--out", out)],
+    )
+}
+
+/// Every file under `dir` (relative path → bytes).
+fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    fn walk(root: &Path, d: &Path, out: &mut BTreeMap<String, Vec<u8>>) {
+        for e in std::fs::read_dir(d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                let rel = p.strip_prefix(root).unwrap().to_string_lossy().into_owned();
+                out.insert(rel, std::fs::read(&p).unwrap());
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+fn read_set(out: &Path) -> TestSet {
+    serde_json::from_slice(&std::fs::read(out.join("testset.json")).unwrap()).unwrap()
+}
+
+/// Checks the six robots of a test set written to `out` from `h`.
+fn check_set(h: &Path, out: &Path, seed: u64) -> TestSet {
+    let set = read_set(out);
+    assert_eq!(set.seed, seed);
+    let f = files(out);
+    let mut want: Vec<String> = (1..=6)
+        .flat_map(|n| [format!("xml/{n}.xml"), format!("metadata/{n}.json")])
+        .collect();
+    want.push("testset.json".into());
+    want.sort();
+    assert_eq!(f.keys().cloned().collect::<Vec<_>>(), want);
+    assert_eq!(
+        set.robots.iter().map(|r| r.number).collect::<Vec<_>>(),
+        vec![1, 2, 3, 4, 5, 6]
+    );
+    let morphs: Vec<_> = (1..=6)
+        .map(|n| mjcf::load(&out.join(format!("xml/{n}.xml"))).unwrap())
+        .collect();
+    // 1-4: held-out robots, byte for byte, with four different limb trees
+    let mut trees = Vec::new();
+    for r in &set.robots[..4] {
+        assert_eq!(r.kind, "held_out");
+        assert_eq!(r.variant_of, None);
+        assert_eq!(f[&r.file], std::fs::read(&r.source).unwrap());
+        assert!(r.source.starts_with(h), "{}", r.source.display());
+        let tree = limb_tree(&morphs[r.number - 1]);
+        assert_eq!(tree, r.limb_tree);
+        assert!(!trees.contains(&tree), "limb tree {tree} twice");
+        trees.push(tree);
+    }
+    // 5 kinematic, 6 dynamic: of two different held-out robots, keeping their
+    // limb trees, and exactly the generator's variant
+    let (k, d) = (&set.robots[4], &set.robots[5]);
+    assert_eq!((k.kind.as_str(), d.kind.as_str()), ("kinematic", "dynamic"));
+    let (kb, db) = (k.variant_of.unwrap(), d.variant_of.unwrap());
+    assert_ne!(kb, db);
+    for (r, base, kind) in [(k, kb, "kinematic"), (d, db, "dynamic")] {
+        assert!((1..=4).contains(&base));
+        assert_eq!(r.source, set.robots[base - 1].source);
+        assert_eq!(limb_tree(&morphs[r.number - 1]), trees[base - 1]);
+        assert_ne!(f[&r.file], f[&set.robots[base - 1].file], "a variant differs");
+        let g = tmp(&format!("gen-{kind}-{seed}"));
+        let o = bin(
+            &["morph", "generate", "--count", "1", "--seed", &seed.to_string(), "--variants", kind],
+            &[("--of", &r.source), ("--out", &g)],
+        );
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let gen = files(&g);
+        let xml = gen.iter().find(|(k, _)| k.starts_with("xml/")).unwrap().1;
+        assert_eq!(&f[&r.file], xml, "robot {} is `morph generate --variants {kind}`", r.number);
+        std::fs::remove_dir_all(&g).ok();
+    }
+    // kinematic: other lengths/angles/ranges, same dynamics; dynamic: the reverse
+    let kbm = &morphs[kb - 1];
+    let km = &morphs[4];
+    assert_eq!(km.num_limbs, kbm.num_limbs);
+    let dbm = &morphs[db - 1];
+    let dm = &morphs[5];
+    let geo = |m: &morphadapt::sim::morphology::Morphology| {
+        m.bodies.iter().map(|b| b.geom.fromto).collect::<Vec<_>>()
+    };
+    assert_eq!(geo(dm), geo(dbm), "a dynamic variant keeps the geometry");
+    set
+}
+
+#[test]
+fn six_robots_deterministic_and_seeded() {
+    let h = holdout("hold", 16, 21);
+    let (a, b) = (tmp("a"), tmp("b"));
+    let o = testset(&h, &a, 5);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let sa = check_set(&h, &a, 5);
+    let o = testset(&h, &b, 5);
+    assert!(o.status.success());
+    assert_eq!(files(&a), files(&b), "same seed, same bytes");
+    // other seeds choose other robots (at least one of these does)
+    let mut differs = false;
+    for seed in [6, 7, 8] {
+        let c = tmp(&format!("c{seed}"));
+        assert!(testset(&h, &c, seed).status.success());
+        let sc = check_set(&h, &c, seed);
+        differs |= sc.robots.iter().map(|r| &r.source).ne(sa.robots.iter().map(|r| &r.source));
+        std::fs::remove_dir_all(&c).ok();
+    }
+    assert!(differs);
+    // an existing empty OUT is fine
+    let e = tmp("empty");
+    std::fs::create_dir_all(&e).unwrap();
+    assert!(testset(&h, &e, 5).status.success());
+    assert_eq!(files(&e), files(&a));
+    for d in [&h, &a, &b, &e] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+#[test]
+fn refusals_write_nothing() {
+    let h = holdout("hold-r", 8, 3);
+    // a non-empty OUT is refused and left as it was
+    let out = tmp("full");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("keep.txt"), "mine").unwrap();
+    let o = testset(&h, &out, 1);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains(&out.display().to_string()) && err.contains("not empty"), "{err}");
+    assert_eq!(files(&out).len(), 1);
+
+    // four copies of one robot have one limb tree
+    let same = tmp("same");
+    std::fs::create_dir_all(same.join("xml")).unwrap();
+    let one = std::fs::read_dir(h.join("xml")).unwrap().next().unwrap().unwrap().path();
+    for i in 0..5 {
+        std::fs::copy(&one, same.join(format!("xml/{i}.xml"))).unwrap();
+    }
+    let out2 = tmp("never");
+    let o = testset(&same, &out2, 1);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("1 different limb trees") && err.contains(&same.display().to_string()), "{err}");
+    assert!(!out2.exists());
+
+    // a bad robot in the holdout: its name in the error, nothing written
+    std::fs::write(same.join("xml/9.xml"), "<robot/>").unwrap();
+    let o = testset(&same, &out2, 1);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("9.xml") && err.contains("expected <mujoco>"), "{err}");
+    assert!(!out2.exists());
+    let parent = out2.parent().unwrap();
+    let stray = std::fs::read_dir(parent)
+        .unwrap()
+        .flatten()
+        .any(|e| e.file_name().to_string_lossy().contains("ts-never") && e.path() != out2);
+    assert!(!stray, "no staging directory left behind");
+    for d in [&h, &out, &same] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
+
+/// Metamorph's held-out robots, when ../shared is beside the checkout.
+#[test]
+fn from_the_shared_holdout_when_present() {
+    let h = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../shared/unimal/holdout");
+    if !h.join("xml").is_dir() {
+        eprintln!("skipped: {} is absent", h.display());
+        return;
+    }
+    let out = tmp("shared");
+    let o = testset(&h, &out, 0);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let set = check_set(&h, &out, 0);
+    // held-out metadata is copied as it is
+    for r in &set.robots[..4] {
+        let stem = r.source.file_stem().unwrap();
+        let md = h.join("metadata").join(stem).with_extension("json");
+        assert_eq!(
+            std::fs::read(out.join(&r.metadata)).unwrap(),
+            std::fs::read(md).unwrap()
+        );
+    }
+    std::fs::remove_dir_all(&out).ok();
+}
