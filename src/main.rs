@@ -64,7 +64,11 @@ fn main() {
         Cmd::Demo(a) => exp::cli::run_demo(&a),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
+        // a stop for SIGTERM/SIGINT after saving is not an error: 128 + n
+        match e.downcast_ref::<morphadapt::util::signals::Stopped>() {
+            Some(stop) => eprintln!("{stop}"),
+            None => eprintln!("error: {e:#}"),
+        }
+        std::process::exit(morphadapt::util::signals::exit_status(&e));
     }
 }

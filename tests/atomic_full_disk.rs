@@ -72,7 +72,11 @@ fn a_full_disk_keeps_the_previous_file_and_says_so() {
         "{e}"
     );
     assert!(e.contains("the previous file is kept"), "{e}");
-    assert_eq!(std::fs::read(&p).unwrap(), old, "the previous file is whole");
+    assert_eq!(
+        std::fs::read(&p).unwrap(),
+        old,
+        "the previous file is whole"
+    );
     assert!(leftovers(&fs.0).is_empty(), "{:?}", leftovers(&fs.0));
 
     // the space the failed write took is free again
@@ -99,7 +103,10 @@ fn a_new_file_that_does_not_fit_leaves_nothing() {
     };
     let p = fs.0.join("new.bin");
     let e = format!("{:#}", write_atomic(&p, &vec![7u8; 512 << 10]).unwrap_err());
-    assert!(e.contains(&format!("no space left on device writing {}", p.display())), "{e}");
+    assert!(
+        e.contains(&format!("no space left on device writing {}", p.display())),
+        "{e}"
+    );
     assert!(!e.contains("previous file"), "{e}");
     assert!(!p.exists());
     assert!(leftovers(&fs.0).is_empty());

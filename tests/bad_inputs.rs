@@ -254,6 +254,7 @@ fn check(dirs: &[&Path], cases: Vec<Case>) {
             ));
         }
     }
+    eprintln!("{n} bad inputs refused");
     assert!(
         failures.is_empty(),
         "{} of {n} cases failed:\n{}",
@@ -374,10 +375,18 @@ fn eval(name: &'static str, ck: &Path, expect: &[&str]) -> Case {
     e.extend(expect.iter().map(|x| x.to_string()));
     Case {
         name,
-        args: ["eval", "--device", "cpu", "--episodes", "1", "--checkpoint", &s(ck)]
-            .iter()
-            .map(OsString::from)
-            .collect(),
+        args: [
+            "eval",
+            "--device",
+            "cpu",
+            "--episodes",
+            "1",
+            "--checkpoint",
+            &s(ck),
+        ]
+        .iter()
+        .map(OsString::from)
+        .collect(),
         expect: e,
     }
 }
@@ -462,9 +471,15 @@ fn bad_checkpoints() {
     ));
 
     let mut raw = Raw::load(&fx.policy);
-    raw.entries.push(("step".into(), "I64".into(), vec![1], vec![0; 8]));
+    raw.entries
+        .push(("step".into(), "I64".into(), vec![1], vec![0; 8]));
     let p = raw.write(&at("i64.safetensors"));
-    cases.push(forward("an I64 tensor", &d, &p, &["tensor step", "dtype I64"]));
+    cases.push(forward(
+        "an I64 tensor",
+        &d,
+        &p,
+        &["tensor step", "dtype I64"],
+    ));
 
     let w2 = "mu_net.transformer_encoder.layers.0.linear2.weight";
     let mut raw = Raw::load(&fx.policy);
@@ -474,7 +489,9 @@ fn bad_checkpoints() {
         "wrong shape",
         &d,
         &p,
-        &[&format!("tensor {w2} has shape [32, 16], expected [16, 32]")],
+        &[&format!(
+            "tensor {w2} has shape [32, 16], expected [16, 32]"
+        )],
     ));
 
     let n1 = "mu_net.transformer_encoder.layers.0.norm1.weight";
@@ -558,7 +575,12 @@ fn bad_checkpoints() {
     let p = at("overflow.safetensors");
     let h = br#"{"a":{"dtype":"F32","shape":[4294967296,4294967296],"data_offsets":[0,0]}}"#;
     std::fs::write(&p, framed(h.len() as u64, h)).unwrap();
-    cases.push(forward("shape overflow", &d, &p, &["tensor a", "overflows"]));
+    cases.push(forward(
+        "shape overflow",
+        &d,
+        &p,
+        &["tensor a", "overflows"],
+    ));
 
     let p = at("size.safetensors");
     let h = br#"{"a":{"dtype":"F32","shape":[3],"data_offsets":[0,8]}}"#;
@@ -618,6 +640,34 @@ fn bad_checkpoints() {
         expect: vec![s(&obs), "tensor proprioceptive holds NaN at index 7".into()],
     });
 
+    // eval --trace of a bad checkpoint: no trace file
+    let p = Raw::load(&fx.policy)
+        .poke("mu_net.limb_embed.weight", 0, f32::NAN)
+        .write(&at("trace-nan.safetensors"));
+    cases.push(Case {
+        name: "eval --trace of a NaN checkpoint",
+        args: [
+            "eval",
+            "--device",
+            "cpu",
+            "--task",
+            "flat",
+            "--checkpoint",
+            &s(&p),
+            "--robots",
+            &s(&fx.robots),
+            "--trace",
+            &s(&d.join("trace.json")),
+        ]
+        .iter()
+        .map(OsString::from)
+        .collect(),
+        expect: vec![
+            s(&p),
+            "tensor mu_net.limb_embed.weight holds NaN at index 0".into(),
+        ],
+    });
+
     // a pretrain checkpoint: Adam's moments and the normaliser state
     let final_ = fx.run.join("checkpoints/final.safetensors");
     let ck = Checkpoint::load(&final_).unwrap();
@@ -662,11 +712,24 @@ fn bad_checkpoints() {
 
     cases.push(Case {
         name: "not a pretrain checkpoint",
-        args: ["eval", "--device", "cpu", "--task", "flat", "--checkpoint", &s(&fx.policy), "--robots", &s(&fx.robots)]
-            .iter()
-            .map(OsString::from)
-            .collect(),
-        expect: vec![s(&fx.policy), "no metadata morphadapt.ppo_state (not a pretrain checkpoint)".into()],
+        args: [
+            "eval",
+            "--device",
+            "cpu",
+            "--task",
+            "flat",
+            "--checkpoint",
+            &s(&fx.policy),
+            "--robots",
+            &s(&fx.robots),
+        ]
+        .iter()
+        .map(OsString::from)
+        .collect(),
+        expect: vec![
+            s(&fx.policy),
+            "no metadata morphadapt.ppo_state (not a pretrain checkpoint)".into(),
+        ],
     });
 
     // --resume from a run whose latest checkpoint is bad: nothing written
@@ -769,7 +832,11 @@ fn bad_robot_files() {
     // the good file passes both commands
     let good = w("good.xml", GOOD);
     run_ok(bin().args(["morph", "inspect"]).arg(&good));
-    run_ok(bin().args(["env", "rollout", "--steps", "5", "--robot"]).arg(&good));
+    run_ok(
+        bin()
+            .args(["env", "rollout", "--steps", "5", "--robot"])
+            .arg(&good),
+    );
 
     // files outside the robot's directory; a FIFO hangs whoever opens it
     let outside = d.join("outside");
@@ -982,6 +1049,26 @@ fn bad_robot_files() {
         .collect(),
         expect: vec![bad, "is empty".into()],
     });
+    let fx = fixtures();
+    let range = std::fs::canonicalize(robot_dir.join("range.xml")).unwrap();
+    cases.push(Case {
+        name: "eval on a bad robot",
+        args: [
+            "eval",
+            "--device",
+            "cpu",
+            "--episodes",
+            "1",
+            "--checkpoint",
+            &s(&fx.run),
+            "--robots",
+            &s(&range),
+        ]
+        .iter()
+        .map(OsString::from)
+        .collect(),
+        expect: vec![s(&range), "joint range [60, -30] is empty".into()],
+    });
     check(&[&d], cases);
     assert!(!d.join("run").exists());
 }
@@ -1101,12 +1188,7 @@ fn bad_configs() {
             &tiny_with("d_model = 8", "d_model = 1_000_000_000"),
             &["model.d_model = 1000000000: more than 65536"],
         ),
-        pretrain_cfg(
-            "not TOML",
-            &d,
-            "this is [not toml",
-            &["TOML parse error"],
-        ),
+        pretrain_cfg("not TOML", &d, "this is [not toml", &["TOML parse error"]),
         pretrain_cfg(
             "missing section",
             &d,
@@ -1139,7 +1221,8 @@ fn bad_command_lines() {
     if adapters.iter().any(|a| a["type"] != "software") {
         eprintln!("skipped --device gpu: this machine has a hardware GPU");
     } else {
-        let mut expect = vec!["--device gpu: no hardware GPU adapter found; adapters found: ".to_string()];
+        let mut expect =
+            vec!["--device gpu: no hardware GPU adapter found; adapters found: ".to_string()];
         if adapters.is_empty() {
             expect.push("adapters found: none".into());
         }
@@ -1240,14 +1323,25 @@ fn bad_command_lines() {
         .iter()
         .map(OsString::from)
         .collect(),
-        expect: vec![s(&fx.dir.join("tiny.toml")), "run.iterations must be > 0".into()],
+        expect: vec![
+            s(&fx.dir.join("tiny.toml")),
+            "run.iterations must be > 0".into(),
+        ],
     });
     cases.push(Case {
         name: "eval --episodes 0",
-        args: ["eval", "--device", "cpu", "--episodes", "0", "--checkpoint", &s(&fx.run)]
-            .iter()
-            .map(OsString::from)
-            .collect(),
+        args: [
+            "eval",
+            "--device",
+            "cpu",
+            "--episodes",
+            "0",
+            "--checkpoint",
+            &s(&fx.run),
+        ]
+        .iter()
+        .map(OsString::from)
+        .collect(),
         expect: vec!["--episodes must be > 0".into()],
     });
     check(&[&d], cases);

@@ -119,10 +119,25 @@ fn config() -> PtConfig {
 /// header's length when `head` is set, to reach the structure more often).
 #[derive(Clone, Debug)]
 enum Edit {
-    Set { at: usize, head: bool, byte: u8 },
-    Insert { at: usize, head: bool, token: usize, byte: u8 },
-    Delete { at: usize, head: bool, len: usize },
-    Truncate { at: usize },
+    Set {
+        at: usize,
+        head: bool,
+        byte: u8,
+    },
+    Insert {
+        at: usize,
+        head: bool,
+        token: usize,
+        byte: u8,
+    },
+    Delete {
+        at: usize,
+        head: bool,
+        len: usize,
+    },
+    Truncate {
+        at: usize,
+    },
 }
 
 /// Mostly printable ASCII, so that text formats still parse often enough to
@@ -133,12 +148,24 @@ fn byte() -> impl Strategy<Value = u8> {
 
 fn edits() -> impl Strategy<Value = Vec<Edit>> {
     let edit = prop_oneof![
-        (any::<usize>(), any::<bool>(), byte())
-            .prop_map(|(at, head, byte)| Edit::Set { at, head, byte }),
-        (any::<usize>(), any::<bool>(), any::<usize>(), byte())
-            .prop_map(|(at, head, token, byte)| Edit::Insert { at, head, token, byte }),
-        (any::<usize>(), any::<bool>(), 1usize..16)
-            .prop_map(|(at, head, len)| Edit::Delete { at, head, len }),
+        (any::<usize>(), any::<bool>(), byte()).prop_map(|(at, head, byte)| Edit::Set {
+            at,
+            head,
+            byte
+        }),
+        (any::<usize>(), any::<bool>(), any::<usize>(), byte()).prop_map(
+            |(at, head, token, byte)| Edit::Insert {
+                at,
+                head,
+                token,
+                byte
+            }
+        ),
+        (any::<usize>(), any::<bool>(), 1usize..16).prop_map(|(at, head, len)| Edit::Delete {
+            at,
+            head,
+            len
+        }),
         any::<usize>().prop_map(|at| Edit::Truncate { at }),
     ];
     prop::collection::vec(edit, 1..4)
@@ -215,15 +242,56 @@ fn checkpoint_bytes() -> &'static (Vec<u8>, usize) {
         );
         ck.insert_blob("morphadapt.env_state", vec![1, 2, 3, 4, 5]);
         ck.set_metadata("morphadapt.iteration", "3");
-        let bytes = ck.to_bytes().unwrap();
-        let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
-        (bytes, 8 + n)
+        canonical_safetensors(&ck)
     })
 }
 
+/// `ck` as safetensors with its header in one fixed order (safetensors'
+/// own writer orders the metadata by a HashMap, which differs run to run;
+/// the mutations must apply to the same bytes every time). Returns the bytes
+/// and the length of the framing (8 + header).
+fn canonical_safetensors(ck: &Checkpoint) -> (Vec<u8>, usize) {
+    let mut header = serde_json::Map::new();
+    let mut data = Vec::new();
+    let mut put = |name: &str, dtype: &str, shape: Vec<usize>, bytes: Vec<u8>| {
+        let span = [data.len(), data.len() + bytes.len()];
+        header.insert(
+            name.to_string(),
+            serde_json::json!({"dtype": dtype, "shape": shape, "data_offsets": span}),
+        );
+        data.extend(bytes);
+    };
+    for (k, t) in &ck.tensors {
+        let bytes = t.data.iter().flat_map(|v| v.to_le_bytes()).collect();
+        put(k, "F32", t.shape.clone(), bytes);
+    }
+    for (k, b) in &ck.blobs {
+        put(k, "U8", vec![b.len()], b.clone());
+    }
+    header.insert("__metadata__".into(), serde_json::json!(ck.metadata));
+    let h = serde_json::to_vec(&header).unwrap();
+    let mut out = (h.len() as u64).to_le_bytes().to_vec();
+    out.extend(&h);
+    out.extend(data);
+    Checkpoint::from_bytes(&out, None).expect("the base checkpoint is valid");
+    (out, 8 + h.len())
+}
+
 const JSON_TOKENS: &[&str] = &[
-    "\"F16\"", "\"I64\"", "\"U8\"", "[]", "[0]", "[4294967296,4294967296]", "{}", "\"", ",",
-    "99999999999999999999", "-1", "\"__metadata__\":{\"a\":1},", "null", "1e400",
+    "\"F16\"",
+    "\"I64\"",
+    "\"U8\"",
+    "[]",
+    "[0]",
+    "[4294967296,4294967296]",
+    "{}",
+    "\"",
+    ",",
+    "99999999999999999999",
+    "-1",
+    "\"__metadata__\":{\"a\":1},",
+    "null",
+    "1e400",
 ];
 
 #[test]
@@ -231,13 +299,15 @@ fn safetensors_mutations_never_panic() {
     let (base, head) = checkpoint_bytes();
     let read = fuzz("safetensors", |e| {
         let bytes = apply(base, *head, e, JSON_TOKENS);
-        timed("safetensors", &bytes, || match Checkpoint::from_bytes(&bytes, None) {
-            // what survives the reader goes on to the model loader
-            Ok(ck) => {
-                let _ = ActorCritic::from_checkpoint(&CpuBackend::new(), &ck);
-                true
+        timed("safetensors", &bytes, || {
+            match Checkpoint::from_bytes(&bytes, None) {
+                // what survives the reader goes on to the model loader
+                Ok(ck) => {
+                    let _ = ActorCritic::from_checkpoint(&CpuBackend::new(), &ck);
+                    true
+                }
+                Err(_) => false,
             }
-            Err(_) => false,
         })
     });
     assert!(read >= 100, "only {read} mutated files passed the reader");
@@ -273,8 +343,24 @@ iterations = 2
 "#;
 
 const TOML_TOKENS: &[&str] = &[
-    "0", "-1", "nan", "inf", "1e309", "18446744073709551616", "99999999999", "\"", "[", "]",
-    "=", "\n", "[ppo]", "[[model]]", "true", "0x10", "{a=1}", "_",
+    "0",
+    "-1",
+    "nan",
+    "inf",
+    "1e309",
+    "18446744073709551616",
+    "99999999999",
+    "\"",
+    "[",
+    "]",
+    "=",
+    "\n",
+    "[ppo]",
+    "[[model]]",
+    "true",
+    "0x10",
+    "{a=1}",
+    "_",
 ];
 
 #[test]
@@ -309,9 +395,27 @@ fn robot_xml() -> &'static String {
 }
 
 const XML_TOKENS: &[&str] = &[
-    "nan", "inf", "-", "0", "1e309", "\"", "<", ">", "/>", "</body>", "<body name=\"x\">",
-    "<joint name=\"j\"/>", "<include file=\"../x.xml\"/>", " file=\"/etc/passwd\"", "..",
-    " class=\"nope\"", " mass=\"0\"", " range=\"5 -5\"", "&amp;", "<!--", "]]>",
+    "nan",
+    "inf",
+    "-",
+    "0",
+    "1e309",
+    "\"",
+    "<",
+    ">",
+    "/>",
+    "</body>",
+    "<body name=\"x\">",
+    "<joint name=\"j\"/>",
+    "<include file=\"../x.xml\"/>",
+    " file=\"/etc/passwd\"",
+    "..",
+    " class=\"nope\"",
+    " mass=\"0\"",
+    " range=\"5 -5\"",
+    "&amp;",
+    "<!--",
+    "]]>",
 ];
 
 #[test]

@@ -28,7 +28,14 @@ fn bin(args: &[&str], paths: &[(&str, &Path)]) -> Output {
 fn holdout(name: &str, count: usize, seed: u64) -> PathBuf {
     let d = tmp(name);
     let o = bin(
-        &["morph", "generate", "--count", &count.to_string(), "--seed", &seed.to_string()],
+        &[
+            "morph",
+            "generate",
+            "--count",
+            &count.to_string(),
+            "--seed",
+            &seed.to_string(),
+        ],
         &[("--out", &d)],
     );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
@@ -104,16 +111,33 @@ fn check_set(h: &Path, out: &Path, seed: u64) -> TestSet {
         assert!((1..=4).contains(&base));
         assert_eq!(r.source, set.robots[base - 1].source);
         assert_eq!(limb_tree(&morphs[r.number - 1]), trees[base - 1]);
-        assert_ne!(f[&r.file], f[&set.robots[base - 1].file], "a variant differs");
+        assert_ne!(
+            f[&r.file],
+            f[&set.robots[base - 1].file],
+            "a variant differs"
+        );
         let g = tmp(&format!("gen-{kind}-{seed}"));
         let o = bin(
-            &["morph", "generate", "--count", "1", "--seed", &seed.to_string(), "--variants", kind],
+            &[
+                "morph",
+                "generate",
+                "--count",
+                "1",
+                "--seed",
+                &seed.to_string(),
+                "--variants",
+                kind,
+            ],
             &[("--of", &r.source), ("--out", &g)],
         );
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
         let gen = files(&g);
         let xml = gen.iter().find(|(k, _)| k.starts_with("xml/")).unwrap().1;
-        assert_eq!(&f[&r.file], xml, "robot {} is `morph generate --variants {kind}`", r.number);
+        assert_eq!(
+            &f[&r.file], xml,
+            "robot {} is `morph generate --variants {kind}`",
+            r.number
+        );
         std::fs::remove_dir_all(&g).ok();
     }
     // kinematic: other lengths/angles/ranges, same dynamics; dynamic: the reverse
@@ -145,7 +169,11 @@ fn six_robots_deterministic_and_seeded() {
         let c = tmp(&format!("c{seed}"));
         assert!(testset(&h, &c, seed).status.success());
         let sc = check_set(&h, &c, seed);
-        differs |= sc.robots.iter().map(|r| &r.source).ne(sa.robots.iter().map(|r| &r.source));
+        differs |= sc
+            .robots
+            .iter()
+            .map(|r| &r.source)
+            .ne(sa.robots.iter().map(|r| &r.source));
         std::fs::remove_dir_all(&c).ok();
     }
     assert!(differs);
@@ -169,13 +197,21 @@ fn refusals_write_nothing() {
     let o = testset(&h, &out, 1);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains(&out.display().to_string()) && err.contains("not empty"), "{err}");
+    assert!(
+        err.contains(&out.display().to_string()) && err.contains("not an empty directory"),
+        "{err}"
+    );
     assert_eq!(files(&out).len(), 1);
 
     // four copies of one robot have one limb tree
     let same = tmp("same");
     std::fs::create_dir_all(same.join("xml")).unwrap();
-    let one = std::fs::read_dir(h.join("xml")).unwrap().next().unwrap().unwrap().path();
+    let one = std::fs::read_dir(h.join("xml"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
     for i in 0..5 {
         std::fs::copy(&one, same.join(format!("xml/{i}.xml"))).unwrap();
     }
@@ -183,7 +219,10 @@ fn refusals_write_nothing() {
     let o = testset(&same, &out2, 1);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("1 different limb trees") && err.contains(&same.display().to_string()), "{err}");
+    assert!(
+        err.contains("1 different limb trees") && err.contains(&same.display().to_string()),
+        "{err}"
+    );
     assert!(!out2.exists());
 
     // a bad robot in the holdout: its name in the error, nothing written
@@ -191,7 +230,10 @@ fn refusals_write_nothing() {
     let o = testset(&same, &out2, 1);
     assert_eq!(o.status.code(), Some(1));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("9.xml") && err.contains("expected <mujoco>"), "{err}");
+    assert!(
+        err.contains("9.xml") && err.contains("expected <mujoco>"),
+        "{err}"
+    );
     assert!(!out2.exists());
     let parent = out2.parent().unwrap();
     let stray = std::fs::read_dir(parent)

@@ -86,8 +86,10 @@ fn a_live_owner_is_named_and_a_dead_one_is_taken_over() {
     let out = c.wait_with_output().unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
-        err.contains(&format!("taking over the stale lock {}", d.join(LOCK_FILE).display()))
-            && err.contains(&format!("of PID {}", owner.id())),
+        err.contains(&format!(
+            "taking over the stale lock {}",
+            d.join(LOCK_FILE).display()
+        )) && err.contains(&format!("of PID {}", owner.id())),
         "{err}"
     );
     assert!(!d.join(LOCK_FILE).exists(), "released when dropped");
@@ -118,7 +120,10 @@ fn of_many_processes_racing_for_a_stale_lock_exactly_one_wins() {
     std::fs::write(d.join(LOCK_FILE), format!("{}\n", dead_pid())).unwrap();
     let mut kids: Vec<Child> = (0..6).map(|_| spawn_child(&d, 5000)).collect();
     let verdicts: Vec<String> = kids.iter_mut().map(verdict).collect();
-    let winners: Vec<&String> = verdicts.iter().filter(|v| v.starts_with("acquired")).collect();
+    let winners: Vec<&String> = verdicts
+        .iter()
+        .filter(|v| v.starts_with("acquired"))
+        .collect();
     assert_eq!(winners.len(), 1, "{verdicts:#?}");
     let winner = winners[0].trim_start_matches("acquired by ").to_string();
     for v in verdicts.iter().filter(|v| v.starts_with("refused")) {

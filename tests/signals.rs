@@ -69,7 +69,11 @@ fn in_this_process_the_first_signal_is_the_one_pending() {
     unsafe { libc::raise(libc::SIGTERM) };
     assert_eq!(signals::pending(), Some(libc::SIGTERM));
     unsafe { libc::raise(libc::SIGINT) };
-    assert_eq!(signals::pending(), Some(libc::SIGTERM), "the first one wins");
+    assert_eq!(
+        signals::pending(),
+        Some(libc::SIGTERM),
+        "the first one wins"
+    );
     signals::install().unwrap();
     assert_eq!(signals::pending(), None, "install forgets the last one");
     unsafe { libc::raise(libc::SIGINT) };
@@ -80,7 +84,10 @@ fn in_this_process_the_first_signal_is_the_one_pending() {
 
 #[test]
 fn a_child_stops_with_143_on_sigterm_and_130_on_sigint() {
-    for (sig, code, name) in [(libc::SIGTERM, 143, "SIGTERM"), (libc::SIGINT, 130, "SIGINT")] {
+    for (sig, code, name) in [
+        (libc::SIGTERM, 143, "SIGTERM"),
+        (libc::SIGINT, 130, "SIGINT"),
+    ] {
         let mut c = spawn("stop");
         let mut lines = BufReader::new(c.stdout.take().unwrap()).lines();
         wait_for(&mut lines, "ready");

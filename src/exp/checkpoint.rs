@@ -14,10 +14,10 @@
 //! Every other tensor is F32; files are checked before they are trusted
 //! (`checkpoint_header`, and finite values in [`Checkpoint::from_bytes`]).
 
+use super::checkpoint_header as header;
 use anyhow::{bail, Context, Result};
 use safetensors::tensor::{Dtype, TensorView};
 use safetensors::SafeTensors;
-use super::checkpoint_header as header;
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
@@ -125,8 +125,7 @@ impl Checkpoint {
     /// all finite in a sound file).
     pub fn load(path: &Path) -> Result<Self> {
         use std::io::Read;
-        let md =
-            std::fs::metadata(path).with_context(|| format!("reading {}", path.display()))?;
+        let md = std::fs::metadata(path).with_context(|| format!("reading {}", path.display()))?;
         if !md.is_file() {
             bail!("{}: not a regular file", path.display());
         }

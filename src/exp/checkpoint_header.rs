@@ -51,8 +51,7 @@ pub fn header_len(prefix: &[u8], file_len: u64) -> Result<usize, String> {
 /// Checks the JSON `header`, given `data_len` bytes of tensor data after it.
 pub fn check_header(header: &[u8], data_len: usize) -> Result<(), String> {
     let text = std::str::from_utf8(header).map_err(|e| format!("header is not UTF-8 ({e})"))?;
-    let v: Value =
-        serde_json::from_str(text).map_err(|e| format!("header is not JSON ({e})"))?;
+    let v: Value = serde_json::from_str(text).map_err(|e| format!("header is not JSON ({e})"))?;
     let Value::Object(map) = v else {
         return Err("header is JSON but not an object of tensors".into());
     };
@@ -75,7 +74,11 @@ pub fn check_header(header: &[u8], data_len: usize) -> Result<(), String> {
         if s != at {
             return Err(format!(
                 "tensor {name}: data_offsets [{s}, {e}] {} the previous tensor's end {at}",
-                if s < at { "overlap" } else { "leave a gap after" }
+                if s < at {
+                    "overlap"
+                } else {
+                    "leave a gap after"
+                }
             ));
         }
         at = e;
@@ -117,7 +120,12 @@ fn check_entry<'a>(
         .iter()
         .map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok()))
         .collect::<Option<Vec<usize>>>()
-        .ok_or_else(|| format!("tensor {name}: shape {} is not a list of sizes", field("shape").expect("read above")))?;
+        .ok_or_else(|| {
+            format!(
+                "tensor {name}: shape {} is not a list of sizes",
+                field("shape").expect("read above")
+            )
+        })?;
     let nbytes = dims
         .iter()
         .try_fold(size, |n, &d| n.checked_mul(d))
@@ -126,9 +134,17 @@ fn check_entry<'a>(
     let (s, e) = match offsets.as_array().map(|a| a.as_slice()) {
         Some([s, e]) => match (s.as_u64(), e.as_u64()) {
             (Some(s), Some(e)) => (s, e),
-            _ => return Err(format!("tensor {name}: data_offsets {offsets} are not byte offsets")),
+            _ => {
+                return Err(format!(
+                    "tensor {name}: data_offsets {offsets} are not byte offsets"
+                ))
+            }
         },
-        _ => return Err(format!("tensor {name}: data_offsets {offsets} is not [start, end]")),
+        _ => {
+            return Err(format!(
+                "tensor {name}: data_offsets {offsets} is not [start, end]"
+            ))
+        }
     };
     if s > e || e > data_len as u64 {
         return Err(format!(
@@ -154,14 +170,18 @@ mod tests {
     fn header_length_against_the_file() {
         let two60 = (1u64 << 60).to_le_bytes();
         let e = header_len(&two60, 1000).unwrap_err();
-        assert!(e.contains("1152921504606846976") && e.contains("992 bytes"), "{e}");
+        assert!(
+            e.contains("1152921504606846976") && e.contains("992 bytes"),
+            "{e}"
+        );
         assert!(header_len(&[1, 0, 0], 3).unwrap_err().contains("too short"));
         assert_eq!(header_len(&2u64.to_le_bytes(), 10).unwrap(), 2);
     }
 
     #[test]
     fn entries_are_named_in_errors() {
-        let ok = br#"{"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},"__metadata__":{"k":"v"}}"#;
+        let ok =
+            br#"{"a":{"dtype":"F32","shape":[2],"data_offsets":[0,8]},"__metadata__":{"k":"v"}}"#;
         check_header(ok, 8).unwrap();
         let e = check_header(ok, 4).unwrap_err();
         assert!(e.contains("tensor a") && e.contains("truncated"), "{e}");

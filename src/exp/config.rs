@@ -210,7 +210,13 @@ impl Config {
             ("adam_eps", p.adam_eps, 0.0, false, f64::INFINITY),
             ("warmup_factor", p.warmup_factor, 0.0, false, 1.0),
             ("clip_eps", p.clip_eps, 0.0, false, f64::INFINITY),
-            ("value_clip_eps", p.value_clip_eps, 0.0, false, f64::INFINITY),
+            (
+                "value_clip_eps",
+                p.value_clip_eps,
+                0.0,
+                false,
+                f64::INFINITY,
+            ),
             ("gamma", p.gamma, 0.0, true, 1.0),
             ("gae_lambda", p.gae_lambda, 0.0, true, 1.0),
             ("value_coef", p.value_coef, 0.0, true, f64::INFINITY),
@@ -284,7 +290,10 @@ impl Config {
                 bail!("model.{k} = {v}: more than {MAX_MODEL_DIM}");
             }
         }
-        if m.layers > MAX_MODEL_LAYERS || m.decoder_dims.len() > MAX_MODEL_LAYERS || m.hfield_dims.len() > MAX_MODEL_LAYERS {
+        if m.layers > MAX_MODEL_LAYERS
+            || m.decoder_dims.len() > MAX_MODEL_LAYERS
+            || m.hfield_dims.len() > MAX_MODEL_LAYERS
+        {
             bail!("model: more than {MAX_MODEL_LAYERS} layers");
         }
         let n = m.param_count();

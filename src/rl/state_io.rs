@@ -136,8 +136,10 @@ pub fn load_state(ck: &Checkpoint) -> Result<PpoState> {
     let s: Saved = serde_json::from_str(text)
         .with_context(|| format!("{}: metadata {META_PPO_STATE} is malformed", ck.origin()))?;
     let bad = |what: &str| format!("{}: metadata {META_PPO_STATE}: {what}", ck.origin());
-    let obs_rms = RunningMeanStd::from_state(&unbits(&s.obs_rms)).with_context(|| bad("obs_rms"))?;
-    let rew_rms = RunningMeanStd::from_state(&unbits(&s.rew_rms)).with_context(|| bad("rew_rms"))?;
+    let obs_rms =
+        RunningMeanStd::from_state(&unbits(&s.obs_rms)).with_context(|| bad("obs_rms"))?;
+    let rew_rms =
+        RunningMeanStd::from_state(&unbits(&s.rew_rms)).with_context(|| bad("rew_rms"))?;
     let rew_ret = unbits(&s.rew_ret);
     if rew_ret.iter().any(|v| !v.is_finite()) {
         bail!("{}", bad("rew_ret holds a NaN or infinity"));

@@ -694,7 +694,14 @@ mod tests {
 
     #[test]
     fn paths_that_leave_the_directory() {
-        for p in ["/etc/passwd", "..", "../x.xml", "a/../../x", "./../x", "a/b/../../../c"] {
+        for p in [
+            "/etc/passwd",
+            "..",
+            "../x.xml",
+            "a/../../x",
+            "./../x",
+            "a/b/../../../c",
+        ] {
             assert!(leaves_directory(p), "{p}");
         }
         for p in ["x.xml", "./a/b.stl", "a/../b", "a/b/../c", "", "..a/b"] {

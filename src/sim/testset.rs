@@ -234,7 +234,7 @@ pub fn write_testset(holdout: &Path, out: &Path, seed: u64) -> Result<TestSet> {
                 .is_none();
         if !empty {
             bail!(
-                "{} exists and is not empty; a test set is written only into a new or empty directory",
+                "{} exists and is not an empty directory; a test set is written only into a new or empty one",
                 out.display()
             );
         }
@@ -284,11 +284,7 @@ mod tests {
     use super::*;
 
     fn tree(parents: &[Option<usize>]) -> String {
-        let mut m = mjcf::parse(
-            &generate::random_robot(0, 1).unwrap().xml,
-            "t.xml",
-        )
-        .unwrap();
+        let mut m = mjcf::parse(&generate::random_robot(0, 1).unwrap().xml, "t.xml").unwrap();
         let b0 = m.bodies[0].clone();
         m.bodies = parents
             .iter()

@@ -14,8 +14,7 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
         .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir)
-        .map_err(|e| io_error(e, "creating directory", dir))?;
+    std::fs::create_dir_all(dir).map_err(|e| io_error(e, "creating directory", dir))?;
     let name = path
         .file_name()
         .with_context(|| format!("{} has no file name", path.display()))?;

@@ -64,6 +64,40 @@ pub fn name(sig: i32) -> String {
     }
 }
 
+/// The error a command returns when it stopped for a signal after saving
+/// its state: `main` prints it (not as an `error:`) and exits with
+/// [`Stopped::exit_code`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Stopped {
+    pub signal: i32,
+    /// What was written last (the checkpoint `--resume` continues from).
+    pub checkpoint: Option<std::path::PathBuf>,
+}
+
+impl Stopped {
+    pub fn exit_code(&self) -> i32 {
+        exit_code(self.signal)
+    }
+}
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "stopped by {}", name(self.signal))?;
+        match &self.checkpoint {
+            Some(p) => write!(f, "; saved {} (continue with --resume)", p.display()),
+            None => Ok(()),
+        }
+    }
+}
+
+impl std::error::Error for Stopped {}
+
+/// The exit status for a command's error: [`Stopped::exit_code`] for a
+/// stop, else 1.
+pub fn exit_status(e: &anyhow::Error) -> i32 {
+    e.downcast_ref::<Stopped>().map_or(1, Stopped::exit_code)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -73,5 +107,26 @@ mod tests {
         assert_eq!(exit_code(libc::SIGTERM), 143);
         assert_eq!(exit_code(libc::SIGINT), 130);
         assert_eq!(name(libc::SIGTERM), "SIGTERM");
+    }
+
+    #[test]
+    fn a_stop_is_told_apart_from_an_error() {
+        let s = Stopped {
+            signal: libc::SIGTERM,
+            checkpoint: Some("RUN/checkpoints/iter_000007.safetensors".into()),
+        };
+        assert_eq!(
+            s.to_string(),
+            "stopped by SIGTERM; saved RUN/checkpoints/iter_000007.safetensors (continue with --resume)"
+        );
+        assert_eq!(exit_status(&anyhow::Error::new(s.clone())), 143);
+        // still found under context added on the way up
+        let wrapped = anyhow::Error::new(Stopped {
+            signal: libc::SIGINT,
+            checkpoint: None,
+        })
+        .context("pretrain");
+        assert_eq!(exit_status(&wrapped), 130);
+        assert_eq!(exit_status(&anyhow::anyhow!("bad config")), 1);
     }
 }
