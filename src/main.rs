@@ -78,7 +78,11 @@ fn main() {
         Cmd::Stats(c) => stats::cli::run(c),
     };
     if let Err(e) = result {
-        eprintln!("error: {e:#}");
-        std::process::exit(1);
+        // a stop for SIGTERM/SIGINT after saving is not an error: 128 + n
+        match e.downcast_ref::<morphadapt::util::signals::Stopped>() {
+            Some(stop) => eprintln!("{stop}"),
+            None => eprintln!("error: {e:#}"),
+        }
+        std::process::exit(morphadapt::util::signals::exit_status(&e));
     }
 }
