@@ -5,7 +5,8 @@
 //! (wgpu runtime, one launcher per `shaders/*.wgsl`) and `reference` (the CPU
 //! oracle and `cpu` device) → `model` (embedding, attention layer, decoder,
 //! actor-critic, named parameters) → `rl` (rollouts, GAE, normalisers, PPO) →
-//! `exp` (pretrain, eval, checkpoints, metrics, reports).
+//! `exp` (pretrain, eval, checkpoints, metrics, reports) → `sweep` (the
+//! finetune runs of a study, locally or on Slurm).
 
 pub mod device;
 pub mod exp;
@@ -14,4 +15,5 @@ pub mod model;
 pub mod reference;
 pub mod rl;
 pub mod sim;
+pub mod sweep;
 pub mod util;

@@ -1,7 +1,7 @@
 //! The `morphadapt` command line: parses arguments and dispatches, nothing else.
 
 use clap::{Parser, Subcommand};
-use morphadapt::{device, exp, kernels, sim};
+use morphadapt::{device, exp, kernels, sim, sweep};
 
 #[derive(Parser)]
 #[command(
@@ -36,6 +36,9 @@ enum Cmd {
     Eval(exp::cli::EvalArgs),
     /// The main job: train the quick config end to end and print the evaluation.
     Demo(exp::cli::DemoArgs),
+    /// Sweeps of finetune runs: plan, run locally or on Slurm, status.
+    #[command(subcommand)]
+    Sweep(sweep::cli::SweepCmd),
 }
 
 #[derive(Subcommand)]
@@ -62,6 +65,7 @@ fn main() {
         Cmd::Pretrain(a) => exp::cli::run_pretrain(&a),
         Cmd::Eval(a) => exp::cli::run_eval(&a),
         Cmd::Demo(a) => exp::cli::run_demo(&a),
+        Cmd::Sweep(c) => sweep::cli::run_sweep(c),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
