@@ -3,7 +3,8 @@
 //! results collected, finished runs skipped, failures recorded and listed,
 //! the pool stopped (SIGTERM, or SIGKILL of the pool alone) and re-run giving
 //! the results of an uninterrupted run. The same with the real
-//! `morphadapt finetune`, which skip while it is missing from the build.
+//! `morphadapt finetune` (tiny budgets), which skips while it is missing from
+//! the build (MORPHADAPT_TEST_FINETUNE_BIN may name another build's binary).
 
 mod sweep_common;
 use std::path::{Path, PathBuf};
@@ -11,15 +12,25 @@ use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 use sweep_common::*;
 
-#[derive(Clone, Copy, PartialEq)]
+#[derive(Clone, PartialEq)]
 enum Finetune {
     StandIn,
-    Real,
+    /// The program that has `finetune`.
+    Real(PathBuf),
+}
+
+impl Finetune {
+    fn program(&self) -> PathBuf {
+        match self {
+            Finetune::StandIn => standin(),
+            Finetune::Real(p) => p.clone(),
+        }
+    }
 }
 
 /// root/{robots, bases, s.toml}; 2 methods × 2 robots × 2 seeds. The real
 /// finetune gets generated robots, `policy init` bases and a tiny budget.
-fn setup(name: &str, ft: Finetune) -> PathBuf {
+fn setup(name: &str, ft: &Finetune) -> PathBuf {
     let root = scratch(name);
     match ft {
         Finetune::StandIn => {
@@ -27,13 +38,16 @@ fn setup(name: &str, ft: Finetune) -> PathBuf {
             std::fs::write(root.join("b0.safetensors"), "x").unwrap();
             std::fs::write(root.join("b1.safetensors"), "y").unwrap();
         }
-        Finetune::Real => {
+        Finetune::Real(_) => {
             generate_robots(&root.join("robots"), 2, 11);
             init_base(&root.join("b0.safetensors"), 0);
             init_base(&root.join("b1.safetensors"), 1);
         }
     }
-    let steps = if ft == Finetune::Real { 4096 } else { 400 };
+    std::fs::write(root.join("ft.toml"), TINY_FINETUNE_CONFIG).unwrap();
+    // the real finetune: 30 iterations of 2 envs × 32 steps (seconds), so
+    // that a run can be stopped in the middle
+    let steps = if ft == &Finetune::StandIn { 400 } else { 1920 };
     std::fs::write(
         root.join("s.toml"),
         format!(
@@ -43,6 +57,7 @@ bases = ["b0.safetensors", "b1.safetensors"]
 robots = ["robots"]
 seeds = 2
 steps = {steps}
+config = "ft.toml"
 eval_episodes = 2
 checkpoint_every = 1
 
@@ -75,18 +90,16 @@ fn plan(root: &Path, out: &str) -> PathBuf {
     dir
 }
 
-fn pool(dir: &Path, ft: Finetune, jobs: usize) -> Command {
+fn pool(dir: &Path, ft: &Finetune, jobs: usize) -> Command {
     let mut c = bin();
     c.args(["sweep", "run"])
         .arg(dir)
-        .args(["--jobs", &jobs.to_string()]);
-    if ft == Finetune::StandIn {
-        c.env("MORPHADAPT_SWEEP_FINETUNE", standin());
-    }
+        .args(["--jobs", &jobs.to_string()])
+        .env("MORPHADAPT_SWEEP_FINETUNE", ft.program());
     c
 }
 
-fn spawn_pool(dir: &Path, ft: Finetune, iter_sleep: &str) -> Child {
+fn spawn_pool(dir: &Path, ft: &Finetune, iter_sleep: &str) -> Child {
     pool(dir, ft, 2)
         .env("STANDIN_ITER_SLEEP", iter_sleep)
         .stdout(Stdio::null())
@@ -124,9 +137,9 @@ fn assert_same_results(a: &Path, b: &Path) {
 
 #[test]
 fn the_pool_runs_every_run_and_collects_results() {
-    let root = setup("pool", Finetune::StandIn);
+    let root = setup("pool", &Finetune::StandIn);
     let dir = plan(&root, "sw");
-    let o = run_ok(&mut pool(&dir, Finetune::StandIn, 2));
+    let o = run_ok(&mut pool(&dir, &Finetune::StandIn, 2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("all 8 runs done"), "{err}");
     let rs = results(&dir);
@@ -165,7 +178,7 @@ fn the_pool_runs_every_run_and_collects_results() {
     );
 
     // a second run skips everything: finetune is not called again
-    let o = run_ok(&mut pool(&dir, Finetune::StandIn, 3));
+    let o = run_ok(&mut pool(&dir, &Finetune::StandIn, 3));
     assert!(String::from_utf8_lossy(&o.stderr).contains("8 done, 0 to run"));
     assert_eq!(
         std::fs::read_to_string(dir.join("runs/flat-Lora-r1-s0/argv.log")).unwrap(),
@@ -184,9 +197,9 @@ fn the_pool_runs_every_run_and_collects_results() {
 
 #[test]
 fn failures_are_recorded_listed_and_retried() {
-    let root = setup("fail", Finetune::StandIn);
+    let root = setup("fail", &Finetune::StandIn);
     let dir = plan(&root, "sw");
-    let o = pool(&dir, Finetune::StandIn, 2)
+    let o = pool(&dir, &Finetune::StandIn, 2)
         .env("STANDIN_FAIL_ROBOT", "r1.xml")
         .output()
         .unwrap();
@@ -226,7 +239,7 @@ fn failures_are_recorded_listed_and_retried() {
     assert_eq!(o.status.code(), Some(1));
     assert!(dir.join("runs/flat-Lora-r2-s0/error.txt").is_file());
     // fixed: the failed runs are retried and their errors go
-    run_ok(&mut pool(&dir, Finetune::StandIn, 2));
+    run_ok(&mut pool(&dir, &Finetune::StandIn, 2));
     assert_eq!(results(&dir).len(), 8);
     assert!(!dir.join("runs/flat-Lora-r2-s0/error.txt").exists());
     // the failed attempt stopped before config.toml: set aside, not resumed
@@ -247,7 +260,7 @@ fn failures_are_recorded_listed_and_retried() {
 
 #[test]
 fn bad_arguments_exit_1() {
-    let root = setup("bad-args", Finetune::StandIn);
+    let root = setup("bad-args", &Finetune::StandIn);
     let dir = plan(&root, "sw");
     for args in [
         vec!["task", "--index", "8"],
@@ -282,7 +295,7 @@ fn bad_arguments_exit_1() {
     drop(held);
 }
 
-fn stop_and_rerun(ft: Finetune, name: &str, sig: i32) {
+fn stop_and_rerun(ft: &Finetune, name: &str, sig: i32) {
     let root = setup(name, ft);
     let reference = plan(&root, "ref");
     run_ok(&mut pool(&reference, ft, 2));
@@ -313,30 +326,55 @@ fn stop_and_rerun(ft: Finetune, name: &str, sig: i32) {
     let o = run_ok(&mut pool(&dir, ft, 2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("all 8 runs done"));
     assert_same_results(&reference, &dir);
-    if ft == Finetune::StandIn {
-        let resumed = std::fs::read_dir(dir.join("runs"))
-            .unwrap()
-            .filter_map(|e| std::fs::read_to_string(e.unwrap().path().join("argv.log")).ok())
-            .filter(|t| t.lines().any(|l| l.starts_with("resume=true")))
-            .count();
-        assert!(resumed >= 1, "a stopped run resumes");
-    }
+    // sweep task says so in the run's log when it passes --resume
+    let resumed = std::fs::read_dir(dir.join("logs"))
+        .unwrap()
+        .filter_map(|e| std::fs::read_to_string(e.unwrap().path()).ok())
+        .filter(|t| t.contains("): resuming"))
+        .count();
+    assert!(resumed >= 1, "a stopped run resumes");
 }
 
 #[test]
 fn sigterm_to_the_pool_then_a_rerun_gives_the_same_results() {
-    stop_and_rerun(Finetune::StandIn, "sigterm", libc::SIGTERM);
+    stop_and_rerun(&Finetune::StandIn, "sigterm", libc::SIGTERM);
 }
 
 #[test]
 fn killing_the_pool_then_a_rerun_gives_the_same_results() {
-    stop_and_rerun(Finetune::StandIn, "sigkill", libc::SIGKILL);
+    stop_and_rerun(&Finetune::StandIn, "sigkill", libc::SIGKILL);
 }
 
 #[test]
 fn real_finetune_pool_killed_and_rerun_matches() {
-    if !finetune_available("real_finetune_pool_killed_and_rerun_matches") {
+    let Some(program) = real_finetune("real_finetune_pool_killed_and_rerun_matches") else {
         return;
-    }
-    stop_and_rerun(Finetune::Real, "real-kill", libc::SIGKILL);
+    };
+    stop_and_rerun(&Finetune::Real(program), "real-kill", libc::SIGKILL);
+}
+
+#[test]
+fn a_run_held_by_another_process_is_skipped_and_listed() {
+    let root = setup("held", &Finetune::StandIn);
+    let dir = plan(&root, "sw");
+    let held = morphadapt::sweep::lock::try_lock(&dir.join("runs/flat-Zero-r1-s0.lock"))
+        .unwrap()
+        .unwrap();
+    let o = pool(&dir, &Finetune::StandIn, 2).output().unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("1 of 8 runs did not complete (7 done)")
+            && err.contains("flat-Zero-r1-s0: running in another process (skipped)"),
+        "{err}"
+    );
+    assert!(!dir.join("runs/flat-Zero-r1-s0").exists(), "not touched");
+    let s = status_json(&dir);
+    assert_eq!(
+        (s["done"].as_u64(), s["running"].as_u64()),
+        (Some(7), Some(1))
+    );
+    drop(held);
+    run_ok(&mut pool(&dir, &Finetune::StandIn, 2));
+    assert_eq!(results(&dir).len(), 8);
 }

@@ -54,14 +54,15 @@ fn slurm_up(test: &str) -> bool {
     }
 }
 
-#[derive(Clone, Copy, PartialEq)]
+#[derive(Clone, PartialEq)]
 enum Finetune {
     StandIn,
-    Real,
+    /// The program that has `finetune`.
+    Real(PathBuf),
 }
 
 /// 1 method × 2 robots × 2 seeds.
-fn setup(name: &str, ft: Finetune) -> PathBuf {
+fn setup(name: &str, ft: &Finetune) -> PathBuf {
     let root = scratch(name);
     let steps = match ft {
         Finetune::StandIn => {
@@ -70,16 +71,18 @@ fn setup(name: &str, ft: Finetune) -> PathBuf {
             std::fs::write(root.join("b1"), "y").unwrap();
             400
         }
-        Finetune::Real => {
+        Finetune::Real(_) => {
             generate_robots(&root.join("robots"), 2, 21);
             init_base(&root.join("b0"), 0);
             init_base(&root.join("b1"), 1);
-            4096
+            // 40 iterations of 2 envs × 32 steps: long enough to be signalled
+            2560
         }
     };
+    std::fs::write(root.join("ft.toml"), TINY_FINETUNE_CONFIG).unwrap();
     std::fs::write(
         root.join("s.toml"),
-        format!("name = \"slurm e2e\"\ntask = \"flat\"\nbases = [\"b0\", \"b1\"]\nrobots = [\"robots\"]\nseeds = 2\nsteps = {steps}\neval_episodes = 2\ncheckpoint_every = 1\n[[method]]\nname = \"Lora\"\nmethod = \"lora\"\nrank = 2\n"),
+        format!("name = \"slurm e2e\"\ntask = \"flat\"\nbases = [\"b0\", \"b1\"]\nrobots = [\"robots\"]\nseeds = 2\nsteps = {steps}\nconfig = \"ft.toml\"\neval_episodes = 2\ncheckpoint_every = 1\n[[method]]\nname = \"Lora\"\nmethod = \"lora\"\nrank = 2\n"),
     )
     .unwrap();
     for out in ["ref", "sl"] {
@@ -94,12 +97,13 @@ fn setup(name: &str, ft: Finetune) -> PathBuf {
     root
 }
 
-fn with_finetune<'a>(c: &'a mut Command, ft: Finetune, iter_sleep: &str) -> &'a mut Command {
-    if ft == Finetune::StandIn {
-        c.env("MORPHADAPT_SWEEP_FINETUNE", standin())
-            .env("STANDIN_ITER_SLEEP", iter_sleep);
+fn with_finetune<'a>(c: &'a mut Command, ft: &Finetune, iter_sleep: &str) -> &'a mut Command {
+    match ft {
+        Finetune::StandIn => c
+            .env("MORPHADAPT_SWEEP_FINETUNE", standin())
+            .env("STANDIN_ITER_SLEEP", iter_sleep),
+        Finetune::Real(p) => c.env("MORPHADAPT_SWEEP_FINETUNE", p),
     }
-    c
 }
 
 fn squeue_state(job: &str, task: usize) -> String {
@@ -118,7 +122,7 @@ fn rows(dir: &Path, id: &str) -> usize {
         .map_or(0, |t| t.lines().count())
 }
 
-fn array_matches_pool(ft: Finetune, name: &str) {
+fn array_matches_pool(ft: &Finetune, name: &str) {
     let root = setup(name, ft);
     run_ok(with_finetune(
         &mut bin()
@@ -198,7 +202,7 @@ fn array_matches_pool(ft: Finetune, name: &str) {
         results(&dir),
         "the job array's results equal the local pool's"
     );
-    if ft == Finetune::StandIn {
+    if ft == &Finetune::StandIn {
         for id in [&id0, &id1] {
             let argv = std::fs::read_to_string(dir.join("runs").join(id).join("argv.log")).unwrap();
             assert!(
@@ -220,15 +224,18 @@ fn slurm_array_with_signal_and_requeue_matches_the_pool() {
     if !slurm_up("slurm_array_with_signal_and_requeue_matches_the_pool") {
         return;
     }
-    array_matches_pool(Finetune::StandIn, "slurm-standin");
+    array_matches_pool(&Finetune::StandIn, "slurm-standin");
 }
 
 #[test]
 fn real_finetune_slurm_array_matches_the_pool() {
     let _one = SLURM.lock().unwrap_or_else(|e| e.into_inner());
     let name = "real_finetune_slurm_array_matches_the_pool";
-    if !finetune_available(name) || !slurm_up(name) {
+    let Some(program) = real_finetune(name) else {
+        return;
+    };
+    if !slurm_up(name) {
         return;
     }
-    array_matches_pool(Finetune::Real, "slurm-real");
+    array_matches_pool(&Finetune::Real(program), "slurm-real");
 }

@@ -127,7 +127,6 @@ pub fn run_pool(root: &Path, jobs: usize) -> Result<PoolOutcome> {
                 Err(e) => failed.push((run.id.clone(), format!("{e:#}"))),
             }
         }
-        bar.set_message(format!("{} running", running.len()));
         if running.is_empty() {
             break;
         }
@@ -172,6 +171,7 @@ pub fn run_pool(root: &Path, jobs: usize) -> Result<PoolOutcome> {
                 }
             }
         }
+        bar.set_message(format!("{} running", running.len()));
         std::thread::sleep(Duration::from_millis(100));
     }
     bar.finish_and_clear();

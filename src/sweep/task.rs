@@ -1,5 +1,6 @@
 //! One run of a plan (`sweep task DIR --index I`): runs `morphadapt finetune`
-//! into `DIR/runs/<id>/` (resuming a run that was interrupted), passes
+//! into `DIR/runs/<id>/` (with `--resume` when an interrupted attempt left
+//! its config.toml and a checkpoint there), passes
 //! SIGTERM/SIGINT on to it, and when it completes writes `result.json`, the
 //! one file a report reads. A run with `result.json` is done and is skipped.
 //!
@@ -263,9 +264,22 @@ fn tee_stderr(
     })
 }
 
-/// An attempt that stopped before finetune wrote `config.toml` cannot be
-/// resumed, and finetune refuses a new run into a non-empty directory: its
-/// files move to `runs/<id>.attempt-<k>/` (kept, not deleted).
+/// Whether finetune can `--resume` the run in `run_dir`: it wrote its
+/// `config.toml` and at least one checkpoint (`checkpoints/`, temporary
+/// `.`-files aside).
+pub fn resumable(run_dir: &Path) -> bool {
+    run_dir.join("config.toml").is_file()
+        && std::fs::read_dir(run_dir.join("checkpoints")).is_ok_and(|d| {
+            d.filter_map(|e| e.ok()).any(|e| {
+                !e.file_name().to_string_lossy().starts_with('.')
+                    && e.file_type().is_ok_and(|t| t.is_file())
+            })
+        })
+}
+
+/// An attempt that stopped before its first checkpoint cannot be resumed,
+/// and finetune refuses a new run into a non-empty directory: its files move
+/// to `runs/<id>.attempt-<k>/` (kept, not deleted).
 fn set_aside_unresumable(run_dir: &Path) -> Result<()> {
     let Ok(mut entries) = std::fs::read_dir(run_dir) else {
         return Ok(());
@@ -285,7 +299,7 @@ fn set_aside_unresumable(run_dir: &Path) -> Result<()> {
     std::fs::rename(run_dir, &aside)
         .with_context(|| format!("moving {} to {}", run_dir.display(), aside.display()))?;
     eprintln!(
-        "sweep task: {} held an attempt that cannot resume (no config.toml): moved to {}",
+        "sweep task: {} held an attempt that cannot resume (no config.toml or no checkpoint): moved to {}",
         run_dir.display(),
         aside.display()
     );
@@ -316,7 +330,7 @@ pub fn run_task(root: &Path, index: usize, threads: Option<usize>) -> Result<i32
     let run_dir = dir.run(&run.id);
     if !run_dir.join("eval.json").exists() {
         signals::install();
-        let resume = run_dir.join("config.toml").exists();
+        let resume = resumable(&run_dir);
         if !resume {
             // with its error.txt, if any
             set_aside_unresumable(&run_dir)?;

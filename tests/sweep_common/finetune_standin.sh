@@ -45,6 +45,9 @@ fi
 if [ "$resume" = true ] && [ ! -f "$out/config.toml" ]; then
   echo "error: --resume: $out/config.toml does not exist" >&2; exit 1
 fi
+if [ "$resume" = true ] && [ ! -f "$out/checkpoints/state" ]; then
+  echo "error: --resume: $out/checkpoints has no checkpoint" >&2; exit 1
+fi
 mkdir -p "$out/checkpoints"
 printf 'resume=%s threads=%s method=%s seed=%s steps=%s\n' "$resume" "${RAYON_NUM_THREADS:-unset}" "$method" "$seed" "$steps" >>"$out/argv.log"
 if [ -n "${STANDIN_FAIL_ROBOT:-}" ] && [[ $robot == *"$STANDIN_FAIL_ROBOT"* ]]; then

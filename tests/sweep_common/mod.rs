@@ -92,21 +92,44 @@ pub fn init_base(out: &Path, seed: u64) {
     );
 }
 
-/// Whether `morphadapt finetune` exists in this build; prints why a test
-/// skips when it does not.
-pub fn finetune_available(test: &str) -> bool {
-    let ok = bin()
-        .args(["finetune", "--help"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !ok {
+/// The program to run as finetune in the real-finetune tests: this build's
+/// `morphadapt` once it has `finetune`, else the one named by
+/// MORPHADAPT_TEST_FINETUNE_BIN (another build's binary, to check the sweep
+/// against it); `None`, printing why, when neither has it.
+pub fn real_finetune(test: &str) -> Option<PathBuf> {
+    let has = |p: &Path| {
+        Command::new(p)
+            .args(["finetune", "--help"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    let own = PathBuf::from(env!("CARGO_BIN_EXE_morphadapt"));
+    if has(&own) {
+        return Some(own);
+    }
+    if let Some(other) = std::env::var_os("MORPHADAPT_TEST_FINETUNE_BIN") {
+        let other = PathBuf::from(other);
+        if has(&other) {
+            return Some(other);
+        }
         skip(
             test,
-            "`morphadapt finetune --help` fails in this build (finetune not merged yet)",
+            &format!(
+                "MORPHADAPT_TEST_FINETUNE_BIN={} has no working `finetune`",
+                other.display()
+            ),
         );
+        return None;
     }
-    ok
+    skip(
+        test,
+        "`morphadapt finetune --help` fails in this build (finetune not merged yet)",
+    );
+    None
 }
+
+/// Two PPO iterations' worth of finetune config: 2 envs × 32 steps.
+pub const TINY_FINETUNE_CONFIG: &str = "seed = 4\n[env]\ntask = \"flat\"\n[ppo]\nnum_envs = 2\ntimesteps = 32\ntotal_env_steps = 256\nepochs = 2\nminibatch = 32\nlr = 1e-3\nupdate_obs_norm = false\n[run]\ncheckpoint_every = 1\n";
 
 /// Says on the terminal that `test` is skipped and why (written to the
 /// stderr descriptor, which the test harness does not capture).
