@@ -8,6 +8,7 @@
 //! adapter files) → `rl` (rollouts, GAE, normalisers, PPO) → `exp`
 //! (pretrain and finetune on one run loop, eval, checkpoints, metrics).
 //! `stats` holds the study's statistics (test choice, rliable aggregates).
+//! `sweep` runs the finetune runs of a study, locally or on Slurm.
 
 pub mod device;
 pub mod exp;
@@ -18,4 +19,5 @@ pub mod reference;
 pub mod rl;
 pub mod sim;
 pub mod stats;
+pub mod sweep;
 pub mod util;

@@ -1,7 +1,7 @@
 //! The `morphadapt` command line: parses arguments and dispatches, nothing else.
 
 use clap::{Parser, Subcommand};
-use morphadapt::{device, exp, kernels, peft, sim, stats};
+use morphadapt::{device, exp, kernels, peft, sim, stats, sweep};
 
 #[derive(Parser)]
 #[command(
@@ -44,6 +44,9 @@ enum Cmd {
     /// Statistics of the study: compare two samples, aggregate methods (rliable).
     #[command(subcommand)]
     Stats(stats::cli::StatsCmd),
+    /// Sweeps of finetune runs: plan, run locally or on Slurm, status.
+    #[command(subcommand)]
+    Sweep(sweep::cli::SweepCmd),
 }
 
 #[derive(Subcommand)]
@@ -76,6 +79,7 @@ fn main() {
         Cmd::Eval(a) => exp::cli::run_eval(&a),
         Cmd::Demo(a) => exp::cli::run_demo(&a),
         Cmd::Stats(c) => stats::cli::run(c),
+        Cmd::Sweep(c) => sweep::cli::run_sweep(c),
     };
     if let Err(e) = result {
         // a stop for SIGTERM/SIGINT after saving is not an error: 128 + n
