@@ -710,27 +710,8 @@ fn bad_checkpoints() {
         &["metadata morphadapt.ppo_state is malformed"],
     ));
 
-    cases.push(Case {
-        name: "not a pretrain checkpoint",
-        args: [
-            "eval",
-            "--device",
-            "cpu",
-            "--task",
-            "flat",
-            "--checkpoint",
-            &s(&fx.policy),
-            "--robots",
-            &s(&fx.robots),
-        ]
-        .iter()
-        .map(OsString::from)
-        .collect(),
-        expect: vec![
-            s(&fx.policy),
-            "no metadata morphadapt.ppo_state (not a pretrain checkpoint)".into(),
-        ],
-    });
+    // A `policy init` checkpoint (no observation statistics) is a valid
+    // base: eval and finetune run it with identity statistics.
 
     // --resume from a run whose latest checkpoint is bad: nothing written
     let r1 = copy_run(&d.join("resume-inf"));
