@@ -20,7 +20,9 @@ fn scratch(name: &str) -> PathBuf {
 /// A small base (d 16, 2 layers) for `task`, saved as a checkpoint.
 fn base(dir: &Path, task: Task, seed: u64) -> PathBuf {
     let b = CpuBackend::new();
-    let hf = morphadapt::sim::task::TaskKind::parse(&format!("{task:?}").to_lowercase()).unwrap().hfield_dim();
+    let hf = morphadapt::sim::task::TaskKind::parse(&format!("{task:?}").to_lowercase())
+        .unwrap()
+        .hfield_dim();
     let mut cfg = ModelConfig {
         d_model: 16,
         layers: 2,
@@ -39,7 +41,9 @@ fn base(dir: &Path, task: Task, seed: u64) -> PathBuf {
 /// A generated robot that stands (the demo's generated pick 47).
 fn robot(dir: &Path) -> PathBuf {
     let g = generate::random_robot(47, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap();
-    generate::write_all(&[g], &dir.join("robot")).unwrap().remove(0)
+    generate::write_all(&[g], &dir.join("robot"))
+        .unwrap()
+        .remove(0)
 }
 
 /// Two iterations of 2 envs × 32 steps.
@@ -93,12 +97,31 @@ fn lora_finetune_writes_its_run_and_keeps_the_base_bits() {
     let base_bytes = std::fs::read(&base).unwrap();
     let (robot, cfg, run) = (robot(&d), config(&d, "flat"), d.join("run"));
     let out = ok(&[
-        "finetune", "--base", s(&base), "--robot", s(&robot), "--config", s(&cfg),
-        "--method", "lora", "--rank", "2", "--out", s(&run), "--device", "cpu",
-        "--eval-episodes", "2", "--steps", "128",
+        "finetune",
+        "--base",
+        s(&base),
+        "--robot",
+        s(&robot),
+        "--config",
+        s(&cfg),
+        "--method",
+        "lora",
+        "--rank",
+        "2",
+        "--out",
+        s(&run),
+        "--device",
+        "cpu",
+        "--eval-episodes",
+        "2",
+        "--steps",
+        "128",
     ]);
     // peft's line: counts with separators and four decimals
-    let line = out.lines().find(|l| l.starts_with("trainable params: ")).unwrap();
+    let line = out
+        .lines()
+        .find(|l| l.starts_with("trainable params: "))
+        .unwrap();
     let peft = json(&run.join("peft.json"));
     let t = peft["trainable_params"].as_u64().unwrap();
     let bp = peft["base_params"].as_u64().unwrap();
@@ -154,12 +177,34 @@ fn lora_finetune_writes_its_run_and_keeps_the_base_bits() {
     assert_ne!(init_a.tensors, final_a.tensors, "the adapter trained");
     // eval with base + adapter gives the finetuned run's policy
     let e1 = ok(&[
-        "eval", "--checkpoint", s(&base), "--adapter", s(&run.join("adapter/final")),
-        "--robots", s(&robot), "--task", "flat", "--episodes", "2", "--json", "--device", "cpu",
+        "eval",
+        "--checkpoint",
+        s(&base),
+        "--adapter",
+        s(&run.join("adapter/final")),
+        "--robots",
+        s(&robot),
+        "--task",
+        "flat",
+        "--episodes",
+        "2",
+        "--json",
+        "--device",
+        "cpu",
     ]);
     let e2 = ok(&[
-        "eval", "--checkpoint", s(&run.join("checkpoints/final.safetensors")), "--robots",
-        s(&robot), "--task", "flat", "--episodes", "2", "--json", "--device", "cpu",
+        "eval",
+        "--checkpoint",
+        s(&run.join("checkpoints/final.safetensors")),
+        "--robots",
+        s(&robot),
+        "--task",
+        "flat",
+        "--episodes",
+        "2",
+        "--json",
+        "--device",
+        "cpu",
     ]);
     let ret = |o: &str| {
         let j: serde_json::Value = serde_json::from_str(&o[o.find('{').unwrap()..]).unwrap();
@@ -168,8 +213,19 @@ fn lora_finetune_writes_its_run_and_keeps_the_base_bits() {
     assert_eq!(ret(&e1), ret(&e2));
     // A second finetune into the same directory is refused.
     let o = morphadapt(&[
-        "finetune", "--base", s(&base), "--robot", s(&robot), "--config", s(&cfg),
-        "--method", "decoder", "--out", s(&run), "--device", "cpu",
+        "finetune",
+        "--base",
+        s(&base),
+        "--robot",
+        s(&robot),
+        "--config",
+        s(&cfg),
+        "--method",
+        "decoder",
+        "--out",
+        s(&run),
+        "--device",
+        "cpu",
     ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--resume"));
@@ -184,10 +240,23 @@ fn resume_after_a_crash_reproduces_the_uninterrupted_run() {
     let full = d.join("full");
     let args = |out: &Path| {
         vec![
-            "finetune".to_string(), "--base".into(), s(&base).into(), "--robot".into(),
-            s(&robot).into(), "--config".into(), s(&cfg).into(), "--method".into(),
-            "prefix".into(), "--prefix-tokens".into(), "2".into(), "--out".into(),
-            s(out).into(), "--device".into(), "cpu".into(), "--eval-episodes".into(), "2".into(),
+            "finetune".to_string(),
+            "--base".into(),
+            s(&base).into(),
+            "--robot".into(),
+            s(&robot).into(),
+            "--config".into(),
+            s(&cfg).into(),
+            "--method".into(),
+            "prefix".into(),
+            "--prefix-tokens".into(),
+            "2".into(),
+            "--out".into(),
+            s(out).into(),
+            "--device".into(),
+            "cpu".into(),
+            "--eval-episodes".into(),
+            "2".into(),
         ]
     };
     let a: Vec<String> = args(&full);
@@ -195,7 +264,11 @@ fn resume_after_a_crash_reproduces_the_uninterrupted_run() {
     // The crash: copy the run as it stood after iteration 2 of 4.
     let cut = d.join("cut");
     copy_dir(&full, &cut);
-    for f in ["checkpoints/final.safetensors", "checkpoints/iter_000003.safetensors", "eval.json"] {
+    for f in [
+        "checkpoints/final.safetensors",
+        "checkpoints/iter_000003.safetensors",
+        "eval.json",
+    ] {
         std::fs::remove_file(cut.join(f)).unwrap();
     }
     std::fs::remove_dir_all(cut.join("adapter/final")).unwrap();
@@ -221,7 +294,10 @@ fn resume_after_a_crash_reproduces_the_uninterrupted_run() {
             })
             .collect()
     };
-    assert_eq!(strip(&full.join("metrics.jsonl")), strip(&cut.join("metrics.jsonl")));
+    assert_eq!(
+        strip(&full.join("metrics.jsonl")),
+        strip(&cut.join("metrics.jsonl"))
+    );
     let (cf, cc) = (
         Checkpoint::load(&full.join("checkpoints/final.safetensors")).unwrap(),
         Checkpoint::load(&cut.join("checkpoints/final.safetensors")).unwrap(),
@@ -257,17 +333,39 @@ fn finetune_on_variable_terrain_trains_the_decoder_and_heightfield_encoder() {
     let base = base(&d, Task::Variable, 3);
     let (robot, cfg, run) = (robot(&d), config(&d, "variable"), d.join("run"));
     ok(&[
-        "finetune", "--base", s(&base), "--robot", s(&robot), "--config", s(&cfg),
-        "--method", "decoder", "--out", s(&run), "--device", "cpu", "--eval-episodes", "2",
-        "--steps", "64",
+        "finetune",
+        "--base",
+        s(&base),
+        "--robot",
+        s(&robot),
+        "--config",
+        s(&cfg),
+        "--method",
+        "decoder",
+        "--out",
+        s(&run),
+        "--device",
+        "cpu",
+        "--eval-episodes",
+        "2",
+        "--steps",
+        "64",
     ]);
     let c = json(&run.join("adapter/final/adapter_config.json"));
     assert_eq!(c["peft_type"], "DIRECT");
     assert_eq!(
         c["modules_to_save"],
-        serde_json::json!(["mu_net.decoder", "mu_net.hfield_encoder", "v_net.decoder", "v_net.hfield_encoder"])
+        serde_json::json!([
+            "mu_net.decoder",
+            "mu_net.hfield_encoder",
+            "v_net.decoder",
+            "v_net.hfield_encoder"
+        ])
     );
-    assert!(json(&run.join("eval.json"))["return_mean"].as_f64().unwrap().is_finite());
+    assert!(json(&run.join("eval.json"))["return_mean"]
+        .as_f64()
+        .unwrap()
+        .is_finite());
     std::fs::remove_dir_all(&d).ok();
 }
 
@@ -277,8 +375,19 @@ fn zero_shot_records_the_base_and_trains_nothing() {
     let base = base(&d, Task::Flat, 4);
     let (robot, run) = (robot(&d), d.join("run"));
     ok(&[
-        "finetune", "--base", s(&base), "--robot", s(&robot), "--method", "zero-shot",
-        "--out", s(&run), "--device", "cpu", "--eval-episodes", "2",
+        "finetune",
+        "--base",
+        s(&base),
+        "--robot",
+        s(&robot),
+        "--method",
+        "zero-shot",
+        "--out",
+        s(&run),
+        "--device",
+        "cpu",
+        "--eval-episodes",
+        "2",
     ]);
     let p = json(&run.join("peft.json"));
     assert_eq!(p["trainable_params"], 0);
@@ -289,8 +398,19 @@ fn zero_shot_records_the_base_and_trains_nothing() {
     // the base evaluated with sampled actions, from the same seed: twice the same
     let run2 = d.join("run2");
     ok(&[
-        "finetune", "--base", s(&base), "--robot", s(&robot), "--method", "zero-shot",
-        "--out", s(&run2), "--device", "cpu", "--eval-episodes", "2",
+        "finetune",
+        "--base",
+        s(&base),
+        "--robot",
+        s(&robot),
+        "--method",
+        "zero-shot",
+        "--out",
+        s(&run2),
+        "--device",
+        "cpu",
+        "--eval-episodes",
+        "2",
     ]);
     assert_eq!(json(&run2.join("eval.json")), e);
     std::fs::remove_dir_all(&d).ok();
@@ -304,12 +424,22 @@ fn bad_method_options_and_models_are_refused() {
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (vec!["--method", "decoder", "--rank", "4"], "--rank"),
         (vec!["--method", "layers", "--layers", "7"], "layer 7"),
-        (vec!["--method", "prefix", "--prefix-layer", "2"], "--prefix-layer 2"),
+        (
+            vec!["--method", "prefix", "--prefix-layer", "2"],
+            "--prefix-layer 2",
+        ),
         (vec!["--method", "lora", "--rank", "0"], "--rank"),
     ];
     for (extra, needle) in cases {
         let mut a = vec![
-            "finetune", "--base", s(&base), "--robot", s(&robot), "--out", s(&run), "--device",
+            "finetune",
+            "--base",
+            s(&base),
+            "--robot",
+            s(&robot),
+            "--out",
+            s(&run),
+            "--device",
             "cpu",
         ];
         a.extend(extra.iter());
@@ -328,12 +458,26 @@ fn bad_method_options_and_models_are_refused() {
     )
     .unwrap();
     let o = morphadapt(&[
-        "finetune", "--base", s(&base), "--robot", s(&robot), "--config", s(&cfg), "--method",
-        "e2e", "--out", s(&run), "--device", "cpu",
+        "finetune",
+        "--base",
+        s(&base),
+        "--robot",
+        s(&robot),
+        "--config",
+        s(&cfg),
+        "--method",
+        "e2e",
+        "--out",
+        s(&run),
+        "--device",
+        "cpu",
     ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("wrong.toml") && err.contains("model.d_model"), "{err}");
+    assert!(
+        err.contains("wrong.toml") && err.contains("model.d_model"),
+        "{err}"
+    );
     assert!(!run.exists());
     std::fs::remove_dir_all(&d).ok();
 }
@@ -353,13 +497,31 @@ fn prefix_tokens_pretrained_over_robots_start_a_finetune() {
     let cfg = config(&d, "flat");
     let pre = d.join("pre");
     ok(&[
-        "pretrain", "--base", s(&base), "--method", "prefix", "--prefix-tokens", "2",
-        "--robots", s(&d.join("robots")), "--config", s(&cfg), "--out", s(&pre),
-        "--device", "cpu", "--iterations", "2",
+        "pretrain",
+        "--base",
+        s(&base),
+        "--method",
+        "prefix",
+        "--prefix-tokens",
+        "2",
+        "--robots",
+        s(&d.join("robots")),
+        "--config",
+        s(&cfg),
+        "--out",
+        s(&pre),
+        "--device",
+        "cpu",
+        "--iterations",
+        "2",
     ]);
     let p = json(&pre.join("peft.json"));
     assert_eq!(p["method"], "prefix");
-    assert_eq!(p["trainable_params"], 2 * 2 * 16, "2 tokens × d 16 × 2 nets");
+    assert_eq!(
+        p["trainable_params"],
+        2 * 2 * 16,
+        "2 tokens × d 16 × 2 nets"
+    );
     let tokens = Checkpoint::load(&pre.join("adapter/final/adapter_model.safetensors")).unwrap();
     // the base stayed frozen through the prefix's pretraining
     let bck = Checkpoint::load(&base).unwrap();
@@ -370,20 +532,58 @@ fn prefix_tokens_pretrained_over_robots_start_a_finetune() {
     let run = d.join("ft");
     let init = pre.join("adapter/final");
     ok(&[
-        "finetune", "--base", s(&base), "--robot", s(&robots[0]), "--config", s(&cfg),
-        "--method", "prefix", "--prefix-tokens", "2", "--prefix-init", s(&init), "--out", s(&run),
-        "--device", "cpu", "--eval-episodes", "2", "--steps", "64",
+        "finetune",
+        "--base",
+        s(&base),
+        "--robot",
+        s(&robots[0]),
+        "--config",
+        s(&cfg),
+        "--method",
+        "prefix",
+        "--prefix-tokens",
+        "2",
+        "--prefix-init",
+        s(&init),
+        "--out",
+        s(&run),
+        "--device",
+        "cpu",
+        "--eval-episodes",
+        "2",
+        "--steps",
+        "64",
     ]);
     let start = Checkpoint::load(&run.join("adapter/init/adapter_model.safetensors")).unwrap();
-    assert_eq!(start.tensors, tokens.tensors, "the finetune starts from the pretrained tokens");
+    assert_eq!(
+        start.tensors, tokens.tensors,
+        "the finetune starts from the pretrained tokens"
+    );
     // tokens of another shape are refused, naming the option
     let o = morphadapt(&[
-        "finetune", "--base", s(&base), "--robot", s(&robots[0]), "--config", s(&cfg),
-        "--method", "prefix", "--prefix-tokens", "3", "--prefix-init", s(&init),
-        "--out", s(&d.join("ft3")), "--device", "cpu",
+        "finetune",
+        "--base",
+        s(&base),
+        "--robot",
+        s(&robots[0]),
+        "--config",
+        s(&cfg),
+        "--method",
+        "prefix",
+        "--prefix-tokens",
+        "3",
+        "--prefix-init",
+        s(&init),
+        "--out",
+        s(&d.join("ft3")),
+        "--device",
+        "cpu",
     ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("--prefix-init") && err.contains("[2, 16]"), "{err}");
+    assert!(
+        err.contains("--prefix-init") && err.contains("[2, 16]"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&d).ok();
 }

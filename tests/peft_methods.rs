@@ -226,9 +226,17 @@ fn each_method_trains_what_it_names_and_nothing_else() {
             assert_eq!(m.optimizer_state_bytes(), 8 * c.trainable, "{label}");
             for (p, old) in m.params().iter().zip(&before) {
                 if p.trainable {
-                    assert_ne!(&p.value.data, old, "{task:?} {label}: {} trains but did not move", p.name);
+                    assert_ne!(
+                        &p.value.data, old,
+                        "{task:?} {label}: {} trains but did not move",
+                        p.name
+                    );
                 } else {
-                    assert_eq!(&p.value.data, old, "{task:?} {label}: frozen {} changed", p.name);
+                    assert_eq!(
+                        &p.value.data, old,
+                        "{task:?} {label}: frozen {} changed",
+                        p.name
+                    );
                 }
             }
             // The trainable set by name.
@@ -237,14 +245,21 @@ fn each_method_trains_what_it_names_and_nothing_else() {
                 "e2e" => assert_eq!(c.trainable, c.base - fx.cfg.num_actions()),
                 "decoder" => {
                     assert!(trains("mu_net.decoder.0.weight") && trains("v_net.decoder.0.weight"));
-                    assert_eq!(trains("mu_net.hfield_encoder.encoder.0.weight"), task != Task::Flat);
+                    assert_eq!(
+                        trains("mu_net.hfield_encoder.encoder.0.weight"),
+                        task != Task::Flat
+                    );
                     assert!(!trains("mu_net.limb_embed.weight"));
                 }
                 "decoder, critic full" => {
-                    assert!(trains("v_net.limb_embed.weight") && !trains("mu_net.limb_embed.weight"));
+                    assert!(
+                        trains("v_net.limb_embed.weight") && !trains("mu_net.limb_embed.weight")
+                    );
                 }
                 "embedding pos" => {
-                    assert!(trains("mu_net.pos_embedding.pe") && !trains("mu_net.limb_embed.weight"));
+                    assert!(
+                        trains("mu_net.pos_embedding.pe") && !trains("mu_net.limb_embed.weight")
+                    );
                 }
                 _ => {}
             }
@@ -325,7 +340,12 @@ fn trainable_counts_equal_their_closed_forms() {
             peft::apply(&b, &mut m, &s, 0, None).unwrap();
             let c = Counts::of(&m);
             assert_eq!(c.base, cfg.param_count(), "{label}");
-            assert_eq!(c.trainable, closed_form(&cfg, &label, &s), "d{} {label}", cfg.d_model);
+            assert_eq!(
+                c.trainable,
+                closed_form(&cfg, &label, &s),
+                "d{} {label}",
+                cfg.d_model
+            );
             let added = if matches!(s.method, Method::Lora | Method::Adapter | Method::Prefix) {
                 c.trainable
             } else {
@@ -367,8 +387,16 @@ fn lora_and_residual_adapter_start_exactly_at_the_base() {
             let mut m = base(&b, &fx.cfg, 3);
             peft::apply(&b, &mut m, &s, 4, None).unwrap();
             let (mu, v) = m.act(&b, &fx.d.obs());
-            assert_eq!(mu.data, mu0.data, "{task:?} {:?}: mu differs at init", s.method);
-            assert_eq!(v.data, v0.data, "{task:?} {:?}: val differs at init", s.method);
+            assert_eq!(
+                mu.data, mu0.data,
+                "{task:?} {:?}: mu differs at init",
+                s.method
+            );
+            assert_eq!(
+                v.data, v0.data,
+                "{task:?} {:?}: val differs at init",
+                s.method
+            );
         }
         // A prefix or a direct adapter changes the outputs from step 0.
         let mut m = base(&b, &fx.cfg, 3);
@@ -427,7 +455,10 @@ fn check_fd<B: Backend>(b: &B, label: &str, task: Task, s: &MethodSpec, seed: u6
     let eps = 2.5e-4f32;
     for id in ids {
         let name = m.params().name(id).to_string();
-        let gd = b.download(g.get(id).unwrap_or_else(|| panic!("{label}: no gradient for {name}")));
+        let gd = b.download(
+            g.get(id)
+                .unwrap_or_else(|| panic!("{label}: no gradient for {name}")),
+        );
         let orig = b.download(m.params().get(id));
         let shape = m.params().get(id).shape().to_vec();
         // A direction may cross a ReLU kink within ±eps (the added tensors
@@ -443,8 +474,7 @@ fn check_fd<B: Backend>(b: &B, label: &str, task: Task, s: &MethodSpec, seed: u6
             let analytic: f64 = gd.iter().zip(&u).map(|(a, c)| *a as f64 * *c as f64).sum();
             let mut quotient = |e: f32| {
                 let mut at = |sgn: f32| {
-                    let v: Vec<f32> =
-                        orig.iter().zip(&u).map(|(x, d)| x + sgn * e * d).collect();
+                    let v: Vec<f32> = orig.iter().zip(&u).map(|(x, d)| x + sgn * e * d).collect();
                     m.params_mut().param_mut(id).value = b.upload(&v, &shape);
                     objective(&m)
                 };
@@ -462,14 +492,20 @@ fn check_fd<B: Backend>(b: &B, label: &str, task: Task, s: &MethodSpec, seed: u6
                 "\n  finite difference {fd:.6} (eps/2: {fd2:.6}) vs backward {analytic:.6} (tol {tol:.2e})"
             ));
         }
-        assert!(passed, "{} {task:?} {label} {name}: no direction agrees:{last}", b.name());
+        assert!(
+            passed,
+            "{} {task:?} {label} {name}: no direction agrees:{last}",
+            b.name()
+        );
     }
 }
 
 fn fd_methods(n: usize) -> Vec<(String, MethodSpec)> {
     all_methods(n)
         .into_iter()
-        .filter(|(l, _)| l.starts_with("lora") || l.starts_with("prefix") || l.starts_with("adapter"))
+        .filter(|(l, _)| {
+            l.starts_with("lora") || l.starts_with("prefix") || l.starts_with("adapter")
+        })
         .collect()
 }
 

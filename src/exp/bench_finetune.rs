@@ -5,8 +5,8 @@
 //! README's table in one process, e2e first, with each ratio to e2e.
 
 use super::bench_train::{bench_method, BenchTrainArgs};
-use crate::peft::{Method, MethodOptions, MethodSpec};
 use crate::peft::spec::LoraGroup;
+use crate::peft::{Method, MethodOptions, MethodSpec};
 use anyhow::{bail, Result};
 use serde::Serialize;
 

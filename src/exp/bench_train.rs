@@ -94,8 +94,14 @@ pub fn bench_report(a: &BenchTrainArgs) -> Result<BenchReport> {
 /// model's weights are a fresh init: speed does not depend on them);
 /// also returns the trainable count and the bytes of Adam's state.
 pub fn bench_method(a: &BenchTrainArgs, spec: &MethodSpec) -> Result<(BenchReport, MethodCost)> {
-    on_device(a.device, Bench { a, spec: Some(spec) })
-        .map(|(r, c)| (r, c.expect("a method was applied")))
+    on_device(
+        a.device,
+        Bench {
+            a,
+            spec: Some(spec),
+        },
+    )
+    .map(|(r, c)| (r, c.expect("a method was applied")))
 }
 
 /// What a method trains and keeps.

@@ -8,11 +8,11 @@ use super::pretrain::{list_robots, robot_name, EnvFactory, RunLayout, META_ROBOT
 use crate::device::{Backend, DeviceArg};
 use crate::model::ActorCritic;
 use crate::rl::device_policy::DevicePolicy;
-use rand::SeedableRng;
-use rand_distr::{Distribution, StandardNormal};
 use crate::rl::env_api::{PolicyApi, VecEnvApi};
 use crate::rl::state_io;
 use anyhow::{bail, Context, Result};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 

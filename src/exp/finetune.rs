@@ -123,8 +123,8 @@ impl BaseStart {
         let base_sha = sha256_file(&base)?;
         let prefix_tokens = match (&spec.method, &spec.prefix_init) {
             (Method::Prefix, peft::spec::PrefixInit::Dir(d)) => {
-                let a = AdapterDir::load(Path::new(d))
-                    .with_context(|| format!("--prefix-init {d}"))?;
+                let a =
+                    AdapterDir::load(Path::new(d)).with_context(|| format!("--prefix-init {d}"))?;
                 a.check_base(&base)
                     .with_context(|| format!("--prefix-init {d}: pretrained on another base"))?;
                 Some(a.tensors)
@@ -145,15 +145,14 @@ impl BaseStart {
     /// The start a run recorded in its `peft.json` (`--resume`); the base
     /// must still be the file it started from.
     pub fn from_run(layout: &RunLayout, seed: u64) -> Result<Self> {
-        let rec: PeftRecord = serde_json::from_slice(
-            &std::fs::read(peft_json(layout)).with_context(|| {
+        let rec: PeftRecord =
+            serde_json::from_slice(&std::fs::read(peft_json(layout)).with_context(|| {
                 format!(
                     "--resume: {} is not a run from a base (no peft.json)",
                     layout.root.display()
                 )
-            })?,
-        )
-        .with_context(|| format!("{}: malformed", peft_json(layout).display()))?;
+            })?)
+            .with_context(|| format!("{}: malformed", peft_json(layout).display()))?;
         let mut start = BaseStart::new(Path::new(&rec.base), rec.spec, seed)?;
         if start.base_sha != rec.base_sha256 {
             bail!(
@@ -176,7 +175,13 @@ impl BaseStart {
         } else {
             base
         };
-        peft::apply(b, &mut m, &self.spec, self.seed, self.prefix_tokens.as_ref())?;
+        peft::apply(
+            b,
+            &mut m,
+            &self.spec,
+            self.seed,
+            self.prefix_tokens.as_ref(),
+        )?;
         Ok((m, ck))
     }
 
@@ -274,7 +279,11 @@ pub fn adopt_base(cfg: &mut Config, base: &crate::model::ModelConfig) {
 }
 
 /// Checks a finetune config's `[model]`, if it has one, against the base.
-pub fn check_model_section(text: &str, origin: &str, base: &crate::model::ModelConfig) -> Result<()> {
+pub fn check_model_section(
+    text: &str,
+    origin: &str,
+    base: &crate::model::ModelConfig,
+) -> Result<()> {
     let v: toml::Value = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
     let Some(m) = v.get("model").and_then(|m| m.as_table()) else {
         return Ok(());
@@ -449,7 +458,10 @@ fn run_on<B: Backend, F: EnvFactory>(
             &layout.robots(),
             serde_json::to_string_pretty(&plan.robots)?.as_bytes(),
         )?;
-        write_atomic(&peft_json(layout), serde_json::to_string_pretty(&record)?.as_bytes())?;
+        write_atomic(
+            &peft_json(layout),
+            serde_json::to_string_pretty(&record)?.as_bytes(),
+        )?;
         let obs_norm = if ck.meta(state_io::META_PPO_STATE).is_some() {
             state_io::load_state(&ck)?.obs_norm
         } else {
@@ -461,8 +473,7 @@ fn run_on<B: Backend, F: EnvFactory>(
             let (m, _) = start.model(b)?;
             eprintln!("{}", Counts::of(&m).line());
         }
-        let (summary, m) =
-            super::run_loop::run(b, plan, layout, factory, &start, o.progress)?;
+        let (summary, m) = super::run_loop::run(b, plan, layout, factory, &start, o.progress)?;
         let ck = Checkpoint::load(&summary.final_checkpoint)?;
         let obs_norm = state_io::load_state(&ck)?.obs_norm;
         let steps = summary.last.as_ref().map_or(0, |l| l.env_steps);
@@ -495,7 +506,10 @@ fn run_on<B: Backend, F: EnvFactory>(
         deterministic: start.eval_deterministic,
         env_steps: steps,
     };
-    write_atomic(&eval_json(layout), serde_json::to_string_pretty(&eval)?.as_bytes())?;
+    write_atomic(
+        &eval_json(layout),
+        serde_json::to_string_pretty(&eval)?.as_bytes(),
+    )?;
     if o.verbose {
         println!(
             "{}: return {:.1} ± {:.1} over {} episodes ({}), {} env steps; {}",
@@ -503,7 +517,11 @@ fn run_on<B: Backend, F: EnvFactory>(
             eval.return_mean,
             eval.return_std,
             eval.episodes,
-            if eval.deterministic { "mean actions" } else { "sampled actions" },
+            if eval.deterministic {
+                "mean actions"
+            } else {
+                "sampled actions"
+            },
             eval.env_steps,
             layout.root.display()
         );

@@ -329,7 +329,10 @@ fn write_grads<B: Backend>(
                 format!("{}{}", crate::peft::adapter_file::TENSOR_PREFIX, p.name)
             }
         };
-        y.insert_tensor(&name, HostTensor::new(p.file_shape(), p.to_file(b.download(t))));
+        y.insert_tensor(
+            &name,
+            HostTensor::new(p.file_shape(), p.to_file(b.download(t))),
+        );
     }
     y.insert_tensor("loss", HostTensor::scalar(s.loss));
     y.insert_tensor("pi_loss", HostTensor::scalar(s.pi_loss));

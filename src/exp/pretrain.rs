@@ -155,7 +155,14 @@ pub fn pretrain<F: EnvFactory>(o: &PretrainOptions, factory: &F) -> Result<Pretr
     let from_base = o.base.is_some() || (o.resume && super::finetune::peft_json(&layout).exists());
     if !from_base {
         let p = plan(o, &layout)?;
-        return super::run_loop::run_on_device(o.device, p, &layout, factory, &FreshStart, o.progress);
+        return super::run_loop::run_on_device(
+            o.device,
+            p,
+            &layout,
+            factory,
+            &FreshStart,
+            o.progress,
+        );
     }
     let mut p = plan(o, &layout)?;
     let start = match &o.base {
@@ -184,4 +191,3 @@ pub fn pretrain<F: EnvFactory>(o: &PretrainOptions, factory: &F) -> Result<Pretr
     };
     super::run_loop::run_on_device(o.device, p, &layout, factory, &start, o.progress)
 }
-

@@ -185,9 +185,8 @@ pub struct RunSummary {
 /// The plan of `--resume`: the run's own config (with `adjust`'s
 /// command-line overrides) and robots, from its latest checkpoint.
 pub fn resume_plan(layout: &RunLayout, adjust: impl FnOnce(&mut Config)) -> Result<Plan> {
-    let mut cfg = Config::load(&layout.config()).with_context(|| {
-        format!("--resume: {} is not a run directory", layout.root.display())
-    })?;
+    let mut cfg = Config::load(&layout.config())
+        .with_context(|| format!("--resume: {} is not a run directory", layout.root.display()))?;
     let robots: Vec<PathBuf> = serde_json::from_slice(
         &std::fs::read(layout.robots())
             .with_context(|| format!("reading {}", layout.robots().display()))?,

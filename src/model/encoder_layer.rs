@@ -331,10 +331,11 @@ impl EncoderLayer {
             below[k] = below[k - 1] || tr(OPS[k - 1]);
         }
         let run = |op: Op| tr(op) || below[op as usize];
-        let set = |grads: &mut Grads<B::Tensor>,
-                   pair: (ParamId, ParamId),
-                   w: Option<B::Tensor>,
-                   bb: Option<B::Tensor>| grads.set_pair_if_trainable(store, pair, w, bb);
+        let set =
+            |grads: &mut Grads<B::Tensor>,
+             pair: (ParamId, ParamId),
+             w: Option<B::Tensor>,
+             bb: Option<B::Tensor>| grads.set_pair_if_trainable(store, pair, w, bb);
 
         // ---- feed-forward branch ----
         let mut dx1_branch: Option<B::Tensor> = None;

@@ -64,10 +64,20 @@ impl InputAdapter {
         let p = |id| store.get(id);
         let tr = |(w, bb): (ParamId, ParamId)| store.trainable(w) || store.trainable(bb);
         let in_tr = tr(self.inp);
-        let go = b.linear_backward(&s.h, p(self.out.0), None, dy, false, true, in_tr, tr(self.out));
+        let go = b.linear_backward(
+            &s.h,
+            p(self.out.0),
+            None,
+            dy,
+            false,
+            true,
+            in_tr,
+            tr(self.out),
+        );
         grads.set_pair_if_trainable(store, self.out, go.dw, go.db);
         if let Some(dh) = go.dx {
-            let gi = b.linear_backward(obs, p(self.inp.0), Some(&s.h), &dh, true, true, false, true);
+            let gi =
+                b.linear_backward(obs, p(self.inp.0), Some(&s.h), &dh, true, true, false, true);
             grads.set_pair_if_trainable(store, self.inp, gi.dw, gi.db);
         }
     }

@@ -296,16 +296,7 @@ impl TransformerNet {
             }
             let cur = if i >= k0 { seq + m } else { seq };
             let ls = saved.layers[i].as_ref().expect("kept: its backward runs");
-            match self.layers[i].backward(
-                b,
-                store,
-                ls,
-                &dx,
-                bsz,
-                cur,
-                want_in[i],
-                grads,
-            ) {
+            match self.layers[i].backward(b, store, ls, &dx, bsz, cur, want_in[i], grads) {
                 Some(g) => dx = g,
                 None => return,
             }

@@ -8,9 +8,7 @@
 use super::apply::{self, in_module};
 use super::lora::group_targets;
 use super::net::Net;
-use super::spec::{
-    AdapterKind, Critic, EmbedPart, LoraGroup, Method, MethodSpec, PrefixInit,
-};
+use super::spec::{AdapterKind, Critic, EmbedPart, LoraGroup, Method, MethodSpec, PrefixInit};
 use crate::device::Backend;
 use crate::exp::checkpoint::{Checkpoint, HostTensor};
 use crate::model::actor_critic::is_peft_tensor;
@@ -163,8 +161,8 @@ impl AdapterConfig {
                 path.display()
             )
         })?;
-        let v: serde_json::Value = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not JSON", path.display()))?;
+        let v: serde_json::Value =
+            serde_json::from_str(&text).with_context(|| format!("{}: not JSON", path.display()))?;
         let obj = v
             .as_object()
             .with_context(|| format!("{}: not a JSON object", path.display()))?;
@@ -227,7 +225,10 @@ impl AdapterConfig {
                 format!("{}: target_networks: unknown net {n:?}", path.display())
             })?);
         }
-        let critic = match (nets.as_slice(), self.modules_to_save.iter().any(|m| m == "v_net")) {
+        let critic = match (
+            nets.as_slice(),
+            self.modules_to_save.iter().any(|m| m == "v_net"),
+        ) {
             ([Net::Mu, Net::V], false) => Critic::Same,
             ([Net::Mu], true) => Critic::Full,
             _ => bail!(
@@ -273,10 +274,9 @@ impl AdapterConfig {
                     bail!("{}: target_modules is empty", path.display());
                 }
                 spec.lora_targets = groups;
-                spec.layers = self
-                    .layers_to_transform
-                    .clone()
-                    .with_context(|| format!("{}: missing key layers_to_transform", path.display()))?;
+                spec.layers = self.layers_to_transform.clone().with_context(|| {
+                    format!("{}: missing key layers_to_transform", path.display())
+                })?;
             }
             Method::Prefix => {
                 spec.prefix_tokens = need(self.num_virtual_tokens, "num_virtual_tokens")?;
@@ -325,7 +325,10 @@ pub fn save<B: Backend>(
 ) -> Result<()> {
     let mut ck = Checkpoint::new();
     for name in adapter_param_names(model, &config.modules_to_save) {
-        let p = model.params().by_name(&name).expect("listed from the store");
+        let p = model
+            .params()
+            .by_name(&name)
+            .expect("listed from the store");
         let data = p.to_file(b.download(&p.value));
         ck.insert_tensor(
             &format!("{TENSOR_PREFIX}{name}"),
@@ -459,7 +462,10 @@ impl AdapterDir {
                 );
             }
         }
-        let ids: Vec<_> = names.iter().map(|n| model.params().id(n).unwrap()).collect();
+        let ids: Vec<_> = names
+            .iter()
+            .map(|n| model.params().id(n).unwrap())
+            .collect();
         model.load_params(b, &self.tensors, &ids)?;
         model.params_mut().set_trainable_where(|_| true, false);
         Ok(spec)
@@ -474,7 +480,10 @@ impl AdapterDir {
             };
             let kb = format!("{stem}.lora_B.weight");
             let Some(bt) = self.tensors.get(&kb) else {
-                bail!("{}: {TENSOR_PREFIX}{k} has no {TENSOR_PREFIX}{kb}", file.display());
+                bail!(
+                    "{}: {TENSOR_PREFIX}{k} has no {TENSOR_PREFIX}{kb}",
+                    file.display()
+                );
             };
             let (ra, rb) = (a.shape.first().copied(), bt.shape.get(1).copied());
             if a.shape.len() != 2 || bt.shape.len() != 2 || ra != rb {

@@ -13,7 +13,10 @@ use std::path::Path;
 pub fn merge(base: &Path, adapter: &Path) -> Result<Checkpoint> {
     let a = AdapterDir::load(adapter)?;
     a.check_base(base)?;
-    if matches!(a.config.peft_type, PeftType::PrefixTuning | PeftType::InputAdapter) {
+    if matches!(
+        a.config.peft_type,
+        PeftType::PrefixTuning | PeftType::InputAdapter
+    ) {
         bail!(
             "{}: a {} adapter cannot be merged into the base's weights (it adds tokens or \
              layers, not weight deltas); evaluate it with --adapter instead",
@@ -30,7 +33,8 @@ pub fn merge(base: &Path, adapter: &Path) -> Result<Checkpoint> {
     }
     ck.tensors.retain(|k, _| !k.starts_with("adam."));
     ck.blobs.clear();
-    ck.metadata.retain(|k, _| !k.starts_with("adam.") && k != "morphadapt.env_state_codec");
+    ck.metadata
+        .retain(|k, _| !k.starts_with("adam.") && k != "morphadapt.env_state_codec");
     let src = adapter.display().to_string();
     ck.set_metadata("morphadapt.merged_adapter", src);
     let alpha = a.config.lora_alpha.unwrap_or(1.0);
