@@ -177,11 +177,7 @@ pub fn load_eval_setup<B: Backend>(
     };
     // A `policy init` checkpoint has no statistics: identity (with the
     // default clip), as finetune then runs it.
-    let obs_norm = if ck.meta(state_io::META_PPO_STATE).is_some() {
-        state_io::load_state(&ck)?.obs_norm
-    } else {
-        crate::rl::normalizer::ObsNormalizer::new(model.config().proprio_dim(), 10.0)
-    };
+    let obs_norm = state_io::obs_norm_or_fresh(&ck, model.config().proprio_dim(), 10.0)?;
     Ok(EvalSetup {
         model,
         robots,

@@ -226,17 +226,15 @@ impl RunStart for BaseStart {
             );
         }
         let mut state = PpoState::new(&cfg.ppo, obs_dim, robots);
-        if ck.meta(state_io::META_PPO_STATE).is_some() {
-            let base_norm = state_io::load_state(&ck)?.obs_norm;
-            if base_norm.rms.dim() != obs_dim {
-                bail!(
-                    "{}: its observation statistics have {} features, the task gives {obs_dim}",
-                    self.base.display(),
-                    base_norm.rms.dim()
-                );
-            }
-            state.obs_norm = base_norm;
+        let base_norm = state_io::obs_norm_or_fresh(&ck, obs_dim, cfg.ppo.obs_clip)?;
+        if base_norm.rms.dim() != obs_dim {
+            bail!(
+                "{}: its observation statistics have {} features, the task gives {obs_dim}",
+                self.base.display(),
+                base_norm.rms.dim()
+            );
         }
+        state.obs_norm = base_norm;
         Ok((m, state))
     }
 
@@ -462,11 +460,8 @@ fn run_on<B: Backend, F: EnvFactory>(
             &peft_json(layout),
             serde_json::to_string_pretty(&record)?.as_bytes(),
         )?;
-        let obs_norm = if ck.meta(state_io::META_PPO_STATE).is_some() {
-            state_io::load_state(&ck)?.obs_norm
-        } else {
-            PpoState::new(&plan.cfg.ppo, m.config().proprio_dim(), 1).obs_norm
-        };
+        let obs_norm =
+            state_io::obs_norm_or_fresh(&ck, m.config().proprio_dim(), plan.cfg.ppo.obs_clip)?;
         (m, obs_norm, 0, record)
     } else {
         if o.verbose && plan.resume_from.is_none() {
@@ -536,8 +531,8 @@ fn run_on<B: Backend, F: EnvFactory>(
 
 /// The env steps of the last metrics row (a run resumed after its training).
 fn metrics_env_steps(layout: &RunLayout) -> Option<usize> {
-    let text = std::fs::read_to_string(layout.metrics()).ok()?;
-    let last = text.lines().rev().find(|l| !l.trim().is_empty())?;
-    let v: serde_json::Value = serde_json::from_str(last).ok()?;
-    v.get("env_steps")?.as_u64().map(|x| x as usize)
+    super::metrics::read_rows(&layout.metrics())
+        .ok()?
+        .last()
+        .map(|r| r.env_steps)
 }

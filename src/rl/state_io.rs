@@ -126,6 +126,17 @@ pub fn save_state(s: &PpoState, ck: &mut Checkpoint) {
     );
 }
 
+/// The observation statistics a checkpoint holds, or fresh ones of `dim`
+/// features clipped at `clip` (identity until updated) for one without PPO
+/// state (`policy init`).
+pub fn obs_norm_or_fresh(ck: &Checkpoint, dim: usize, clip: f64) -> Result<ObsNormalizer> {
+    if ck.meta(META_PPO_STATE).is_some() {
+        Ok(load_state(ck)?.obs_norm)
+    } else {
+        Ok(ObsNormalizer::new(dim, clip))
+    }
+}
+
 pub fn load_state(ck: &Checkpoint) -> Result<PpoState> {
     let text = ck.meta(META_PPO_STATE).with_context(|| {
         format!(
