@@ -114,6 +114,8 @@ pub struct BaseStart {
     pub prefix_tokens: Option<Checkpoint>,
     pub eval_episodes: usize,
     pub eval_deterministic: bool,
+    /// Print peft's trainable-parameter line when the run starts.
+    pub print_counts: bool,
 }
 
 impl BaseStart {
@@ -139,6 +141,7 @@ impl BaseStart {
             prefix_tokens,
             eval_episodes: 32,
             eval_deterministic: false,
+            print_counts: false,
         })
     }
 
@@ -257,6 +260,9 @@ impl RunStart for BaseStart {
         tag: &str,
     ) -> Result<()> {
         if tag == "init" {
+            if self.print_counts {
+                eprintln!("{}", Counts::of(model).line());
+            }
             let rec = serde_json::to_string_pretty(&self.record(model))?;
             write_atomic(&peft_json(layout), rec.as_bytes())?;
         }
@@ -438,7 +444,8 @@ fn run_on<B: Backend, F: EnvFactory>(
     factory: &F,
     o: &FinetuneOptions,
 ) -> Result<FinetuneSummary> {
-    let Setup { plan, start } = s;
+    let Setup { plan, mut start } = s;
+    start.print_counts = o.verbose;
     let robot = plan.robots[0].clone();
     let task = plan.cfg.env.task.clone();
     let seed = plan.cfg.seed;
@@ -464,10 +471,6 @@ fn run_on<B: Backend, F: EnvFactory>(
             state_io::obs_norm_or_fresh(&ck, m.config().proprio_dim(), plan.cfg.ppo.obs_clip)?;
         (m, obs_norm, 0, record)
     } else {
-        if o.verbose && plan.resume_from.is_none() {
-            let (m, _) = start.model(b)?;
-            eprintln!("{}", Counts::of(&m).line());
-        }
         let (summary, m) = super::run_loop::run(b, plan, layout, factory, &start, o.progress)?;
         let ck = Checkpoint::load(&summary.final_checkpoint)?;
         let obs_norm = state_io::load_state(&ck)?.obs_norm;
