@@ -7,7 +7,8 @@
 //! actor-critic, named parameters) → `peft` (the parameter-efficient methods,
 //! adapter files) → `rl` (rollouts, GAE, normalisers, PPO) → `exp`
 //! (pretrain and finetune on one run loop, eval, checkpoints, metrics).
-//! `stats` holds the study's statistics (test choice, rliable aggregates).
+//! `stats` holds the study's statistics (test choice, rliable aggregates);
+//! `report` turns a sweep's results into the study's tables and figures.
 
 pub mod device;
 pub mod exp;
@@ -15,6 +16,7 @@ pub mod kernels;
 pub mod model;
 pub mod peft;
 pub mod reference;
+pub mod report;
 pub mod rl;
 pub mod sim;
 pub mod stats;

@@ -1,7 +1,7 @@
 //! The `morphadapt` command line: parses arguments and dispatches, nothing else.
 
 use clap::{Parser, Subcommand};
-use morphadapt::{device, exp, kernels, peft, sim, stats};
+use morphadapt::{device, exp, kernels, peft, report, sim, stats};
 
 #[derive(Parser)]
 #[command(
@@ -44,6 +44,8 @@ enum Cmd {
     /// Statistics of the study: compare two samples, aggregate methods (rliable).
     #[command(subcommand)]
     Stats(stats::cli::StatsCmd),
+    /// A sweep's tables, tests, aggregates and figures (Markdown, LaTeX, HTML).
+    Report(report::cli::ReportArgs),
 }
 
 #[derive(Subcommand)]
@@ -76,6 +78,7 @@ fn main() {
         Cmd::Eval(a) => exp::cli::run_eval(&a),
         Cmd::Demo(a) => exp::cli::run_demo(&a),
         Cmd::Stats(c) => stats::cli::run(c),
+        Cmd::Report(a) => report::cli::run(&a),
     };
     if let Err(e) = result {
         eprintln!("error: {e:#}");
