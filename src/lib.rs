@@ -9,6 +9,7 @@
 //! (pretrain and finetune on one run loop, eval, checkpoints, metrics).
 //! `stats` holds the study's statistics (test choice, rliable aggregates).
 //! `sweep` runs the finetune runs of a study, locally or on Slurm.
+//! `report` turns a sweep's results into the study's tables and figures.
 
 pub mod device;
 pub mod exp;
@@ -16,6 +17,7 @@ pub mod kernels;
 pub mod model;
 pub mod peft;
 pub mod reference;
+pub mod report;
 pub mod rl;
 pub mod sim;
 pub mod stats;

@@ -1,7 +1,7 @@
 //! The `morphadapt` command line: parses arguments and dispatches, nothing else.
 
 use clap::{Parser, Subcommand};
-use morphadapt::{device, exp, kernels, peft, sim, stats, sweep};
+use morphadapt::{device, exp, kernels, peft, report, sim, stats, sweep};
 
 #[derive(Parser)]
 #[command(
@@ -47,6 +47,8 @@ enum Cmd {
     /// Sweeps of finetune runs: plan, run locally or on Slurm, status.
     #[command(subcommand)]
     Sweep(sweep::cli::SweepCmd),
+    /// A sweep's tables, tests, aggregates and figures (Markdown, LaTeX, HTML).
+    Report(report::cli::ReportArgs),
 }
 
 #[derive(Subcommand)]
@@ -80,6 +82,7 @@ fn main() {
         Cmd::Demo(a) => exp::cli::run_demo(&a),
         Cmd::Stats(c) => stats::cli::run(c),
         Cmd::Sweep(c) => sweep::cli::run_sweep(c),
+        Cmd::Report(a) => report::cli::run(&a),
     };
     if let Err(e) = result {
         // a stop for SIGTERM/SIGINT after saving is not an error: 128 + n
