@@ -283,6 +283,48 @@ fn a_prefix_init_directory_is_stored_relative() {
 }
 
 #[test]
+fn pretrained_prefixes_follow_each_seeds_base() {
+    let root = setup("pretrained");
+    for i in 0..2 {
+        std::fs::create_dir_all(root.join(format!("prefixes/p{i}"))).unwrap();
+    }
+    let base = std::fs::read_to_string(root.join("spec/spec.toml")).unwrap();
+    let with = |extra: &str| {
+        base.clone()
+            + "\n[[method]]\nname = \"Prefix pre\"\nmethod = \"prefix\"\nprefix_init = \"pretrained\"\n"
+            + extra
+    };
+    // refused without `prefix_inits`, and with fewer than one per seed
+    for extra in ["", "prefix_inits = [\"../prefixes/p0\"]\n"] {
+        std::fs::write(root.join("spec/spec.toml"), with(extra)).unwrap();
+        let e = format!(
+            "{:#}",
+            Spec::load(&root.join("spec/spec.toml")).unwrap_err()
+        );
+        assert!(e.contains("prefix_inits") && e.contains("spec.toml"), "{e}");
+    }
+    let spec = with("prefix_inits = [\"../prefixes/p0\", \"../prefixes/p1\"]\n");
+    std::fs::write(root.join("spec/spec.toml"), spec).unwrap();
+    let p = plan(&root);
+    let runs: Vec<_> = p.runs.iter().filter(|r| r.method == "Prefix pre").collect();
+    assert!(!runs.is_empty());
+    for r in &runs {
+        // the report groups by options: the label stays "pretrained"
+        assert_eq!(r.options["prefix_init"], "pretrained");
+        let want = format!("../../prefixes/p{}", r.seed);
+        assert_eq!(r.prefix_init_dir.as_deref(), Some(Path::new(&want)));
+        let a = finetune_args(&p, r, false).unwrap();
+        let i = a.iter().position(|x| x == "--prefix-init").unwrap();
+        assert_eq!(a[i + 1], p.dir.root.join(&want).to_string_lossy());
+        assert_eq!(a.iter().filter(|x| *x == "--prefix-init").count(), 1);
+    }
+    assert!(p.runs.iter().any(|r| r.prefix_init_dir.is_none()));
+    // the plan written and read back keeps the directories
+    let back = Plan::load(&p.dir.root).unwrap();
+    assert_eq!(back.runs, p.runs);
+}
+
+#[test]
 fn relative_to_walks_up_and_down() {
     let root = scratch("rel");
     std::fs::create_dir_all(root.join("a/b")).unwrap();

@@ -37,6 +37,10 @@ pub struct PlanRun {
     pub deterministic: bool,
     pub config: Option<PathBuf>,
     pub checkpoint_every: Option<usize>,
+    /// For `prefix_init = "pretrained"`: this seed's base's prefix adapter
+    /// directory (the method's `prefix_inits`), relative to the sweep dir.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub prefix_init_dir: Option<PathBuf>,
 }
 
 /// A loaded plan with its directory.
@@ -98,13 +102,20 @@ pub fn plan_runs(spec: &Spec, dir: &Path) -> Result<Vec<PlanRun>> {
             options.insert("method".into(), m.method.clone().into());
             for (k, v) in &m.options {
                 let v = match (k.as_str(), v.as_str()) {
-                    ("prefix_init", Some(s)) if s != "zero" && s != "normal" => {
+                    ("prefix_init", Some(s))
+                        if s != "zero" && s != "normal" && s != "pretrained" =>
+                    {
                         rel(Path::new(s))?.to_string_lossy().into_owned().into()
                     }
                     _ => v.clone(),
                 };
                 options.insert(k.clone(), v);
             }
+            let prefix_inits: Vec<PathBuf> = m
+                .prefix_inits
+                .iter()
+                .map(|p| rel(p))
+                .collect::<Result<_>>()?;
             for (r, robot_file) in robots.iter().enumerate() {
                 for (seed, base) in bases.iter().enumerate().take(spec.seeds) {
                     let id = safe_name(&format!("{task}-{}-r{}-s{seed}", m.name, r + 1));
@@ -130,6 +141,7 @@ pub fn plan_runs(spec: &Spec, dir: &Path) -> Result<Vec<PlanRun>> {
                         deterministic: spec.deterministic,
                         config: config.clone(),
                         checkpoint_every: spec.checkpoint_every,
+                        prefix_init_dir: prefix_inits.get(seed).cloned(),
                     });
                 }
             }

@@ -67,6 +67,7 @@ struct MethodOptions {
     prefix_layer: Option<usize>,
     prefix_per_layer: Option<bool>,
     prefix_init: Option<String>,
+    prefix_inits: Option<Vec<String>>,
     critic: Option<String>,
 }
 
@@ -82,6 +83,11 @@ pub struct MethodSpec {
     /// The other keys as written (finetune options in snake_case). A
     /// `prefix_init` directory is resolved to an absolute path.
     pub options: serde_json::Map<String, serde_json::Value>,
+    /// For `prefix_init = "pretrained"`: the prefix adapter directory of
+    /// each base (`pretrain --base --method prefix`), seed i using the
+    /// i-th; absolute. Kept out of `options`, so that the report sees one
+    /// configuration across seeds.
+    pub prefix_inits: Vec<PathBuf>,
 }
 
 /// A checked spec with absolute paths.
@@ -235,6 +241,15 @@ impl Spec {
                     m.name
                 );
             }
+            if !m.prefix_inits.is_empty() && m.prefix_inits.len() < raw.seeds {
+                bail!(
+                    "[[method]] #{} ({:?}): `prefix_inits` has {} directories for {} seeds: give one per base",
+                    i + 1,
+                    m.name,
+                    m.prefix_inits.len(),
+                    raw.seeds
+                );
+            }
             methods.push(m);
         }
         Ok(Spec {
@@ -297,17 +312,38 @@ fn check_method(mut t: toml::Table, dir: &Path) -> Result<MethodSpec> {
     if let Some(c) = &opts.critic {
         one_of("critic", c, &["same", "full"])?;
     }
+    let mut prefix_inits = Vec::new();
+    if let Some(toml::Value::Array(ds)) = t.remove("prefix_inits") {
+        for d in ds {
+            let p = dir.join(d.as_str().unwrap_or_default());
+            if !p.is_dir() {
+                bail!(
+                    "`prefix_inits`: prefix adapter directory {} does not exist",
+                    p.display()
+                );
+            }
+            prefix_inits.push(p);
+        }
+    }
+    let pretrained = opts.prefix_init.as_deref() == Some("pretrained");
+    if pretrained && prefix_inits.is_empty() {
+        bail!("prefix_init = \"pretrained\" needs `prefix_inits`: one prefix adapter directory per base");
+    }
+    if !pretrained && !prefix_inits.is_empty() {
+        bail!("`prefix_inits` is only read with prefix_init = \"pretrained\"");
+    }
     let mut options = serde_json::Map::new();
     for (k, v) in t {
         let mut v = serde_json::to_value(&v).with_context(|| format!("`{k}`"))?;
         if k == "prefix_init" {
-            // zero | normal | a directory (relative to the spec file)
+            // zero | normal | pretrained (`prefix_inits`, one per base) | a
+            // directory (relative to the spec file)
             let s = v.as_str().unwrap_or_default();
-            if s != "zero" && s != "normal" {
+            if s != "zero" && s != "normal" && s != "pretrained" {
                 let p = dir.join(s);
                 if !p.exists() {
                     bail!(
-                        "`prefix_init`: {} does not exist (want zero, normal or a directory)",
+                        "`prefix_init`: {} does not exist (want zero, normal, pretrained or a directory)",
                         p.display()
                     );
                 }
@@ -321,5 +357,6 @@ fn check_method(mut t: toml::Table, dir: &Path) -> Result<MethodSpec> {
         group,
         method,
         options,
+        prefix_inits,
     })
 }

@@ -58,7 +58,8 @@ impl RunResult {
 
 /// finetune's flags for the plan's `options` object: `--snake-case` names,
 /// lists comma-joined, `true` as a bare flag, `false` left out; a
-/// `prefix_init` directory is relative to the sweep directory.
+/// `prefix_init` directory is relative to the sweep directory;
+/// `"pretrained"` is left to `finetune_args`, which knows the run's base.
 pub fn option_flags(
     options: &serde_json::Map<String, serde_json::Value>,
     dir: &Path,
@@ -91,6 +92,7 @@ pub fn option_flags(
                 out.push(flag);
                 out.push(parts.join(","));
             }
+            Value::String(s) if k == "prefix_init" && s == "pretrained" => {}
             Value::String(s) if k == "prefix_init" && s != "zero" && s != "normal" => {
                 out.push(flag);
                 out.push(dir.join(s).to_string_lossy().into_owned());
@@ -121,6 +123,16 @@ pub fn finetune_args(plan: &Plan, run: &PlanRun, resume: bool) -> Result<Vec<Str
         a.push(s(c));
     }
     a.extend(option_flags(&run.options, &plan.dir.root)?);
+    if run.options.get("prefix_init").and_then(|v| v.as_str()) == Some("pretrained") {
+        let d = run.prefix_init_dir.as_ref().with_context(|| {
+            format!(
+                "run {}: prefix_init is \"pretrained\" but the plan names no prefix directory",
+                run.id
+            )
+        })?;
+        a.push("--prefix-init".into());
+        a.push(s(d));
+    }
     a.push("--out".into());
     a.push(plan.dir.run(&run.id).to_string_lossy().into_owned());
     a.push("--steps".into());

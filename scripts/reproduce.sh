@@ -1,0 +1,63 @@
+#!/usr/bin/env bash
+# Reproduces a committed sweep from its spec: makes the inputs the spec names
+# (bases, test robots) with fixed seeds, plans the sweep into docs/results/NAME
+# (or picks up the committed plan there), runs what is missing, and writes the
+# report. Re-running it resumes: finished runs are skipped.
+#   scripts/reproduce.sh quick [--jobs N]
+# Environment: MORPHADAPT (default target/release/morphadapt, built when
+# missing), SHARED (default ../shared).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+name="${1:-}"
+shift || true
+jobs=2
+while [ $# -gt 0 ]; do
+  case "$1" in
+    --jobs) jobs="$2"; shift 2 ;;
+    *) echo "reproduce.sh: unknown option $1" >&2; exit 1 ;;
+  esac
+done
+B="${MORPHADAPT:-target/release/morphadapt}"
+SHARED="${SHARED:-../shared}"
+if [ "$B" = target/release/morphadapt ] && [ ! -x "$B" ]; then
+  cargo build --release --locked
+fi
+
+# A base run: trains, or resumes an interrupted one, or leaves a finished one.
+base() {  # config seed out
+  if [ -f "$3/checkpoints/final.safetensors" ]; then return; fi
+  if [ -d "$3" ]; then
+    "$B" pretrain --out "$3" --resume
+  else
+    "$B" pretrain --config "$1" --seed "$2" --robots "$SHARED/unimal/train" --out "$3"
+  fi
+}
+
+testset() {  # out
+  if [ ! -f "$1/testset.json" ]; then
+    rm -rf "$1"
+    "$B" morph testset --holdout "$SHARED/unimal/holdout" --out "$1"
+  fi
+}
+
+case "$name" in
+  quick)
+    for s in 1 2; do base configs/quick/flat.toml "$s" "runs/quick/bases/s$s"; done
+    testset runs/quick/testset
+    ;;
+  *)
+    echo "usage: scripts/reproduce.sh quick [--jobs N]" >&2
+    exit 1
+    ;;
+esac
+
+dir="docs/results/$name"
+if [ ! -f "$dir/plan.jsonl" ]; then
+  "$B" sweep plan "configs/sweeps/$name.toml" --out "$dir"
+fi
+"$B" sweep run "$dir" --jobs "$jobs"
+rm -rf "$dir/report.tmp"
+"$B" report "$dir" --out "$dir/report.tmp"
+rm -rf "$dir/report"
+mv "$dir/report.tmp" "$dir/report"
