@@ -325,6 +325,22 @@ fn pretrained_prefixes_follow_each_seeds_base() {
 }
 
 #[test]
+fn first_seed_offsets_run_seeds_not_bases() {
+    let root = setup("first-seed");
+    let spec = std::fs::read_to_string(root.join("spec/spec.toml"))
+        .unwrap()
+        .replacen("seeds = 2", "seeds = 2\nfirst_seed = 3", 1);
+    std::fs::write(root.join("spec/spec.toml"), spec).unwrap();
+    let p = plan(&root);
+    for r in &p.runs {
+        assert!(r.seed == 3 || r.seed == 4, "{}", r.seed);
+        assert!(r.id.ends_with(&format!("-s{}", r.seed)), "{}", r.id);
+        // the i-th seed still finetunes bases[i]
+        assert_eq!(name(&r.base), format!("b{}.safetensors", r.seed - 3));
+    }
+}
+
+#[test]
 fn relative_to_walks_up_and_down() {
     let root = scratch("rel");
     std::fs::create_dir_all(root.join("a/b")).unwrap();

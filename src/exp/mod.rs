@@ -8,6 +8,7 @@ pub mod checkpoint_header;
 pub mod cli;
 pub mod config;
 pub mod demo;
+pub mod demo_transfer;
 pub mod eval;
 pub mod finetune;
 pub mod metrics;

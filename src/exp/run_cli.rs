@@ -78,18 +78,43 @@ pub struct EvalArgs {
 
 #[derive(clap::Args, Debug)]
 pub struct DemoArgs {
-    /// Where to put the robots and the run (default: a new temporary directory).
+    /// Where to put the robots, the runs and the report (default: a new
+    /// temporary directory, named at the start). An unfinished demo
+    /// directory is picked up where it stopped.
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// The base to adapt (default: the shipped flat base,
+    /// assets/bases/flat-s1/base.safetensors).
+    #[arg(long, conflicts_with = "from_scratch")]
+    pub base: Option<PathBuf>,
+    /// The robot to adapt to (default: the first generated robot that
+    /// stands and survives random actions).
+    #[arg(long, conflicts_with = "from_scratch")]
+    pub robot: Option<PathBuf>,
+    /// Env steps of each finetune run.
+    #[arg(long, default_value_t = super::demo_transfer::DEMO_STEPS, conflicts_with = "from_scratch")]
+    pub steps: u64,
+    /// Seed of every finetune run.
+    #[arg(long, default_value_t = 1, conflicts_with = "from_scratch")]
+    pub seed: u64,
+    /// Finetune runs at a time (the CPU threads are split between them).
+    #[arg(long, default_value_t = 2, conflicts_with = "from_scratch")]
+    pub jobs: usize,
+    /// Print the result as one JSON object on stdout (progress goes to stderr).
+    #[arg(long)]
+    pub json: bool,
+    /// The earlier demo instead: pretrain the quick config from scratch on
+    /// 3 generated robots and compare the untrained and trained policy.
+    #[arg(long)]
+    pub from_scratch: bool,
     #[arg(long, value_enum, default_value_t = DeviceArg::Auto)]
     pub device: DeviceArg,
-    /// Override the quick config's iteration count (e.g. 1 for a smoke test).
-    #[arg(long)]
+    /// With --from-scratch: override the quick config's iteration count.
+    #[arg(long, requires = "from_scratch")]
     pub iterations: Option<usize>,
-    /// Train on robots from this directory (e.g. ../shared/unimal/train): the
-    /// first ones in file-name order that pass the same viability test as
-    /// the generated ones. Default: generated robots.
-    #[arg(long)]
+    /// With --from-scratch: train on the first viable robots of this
+    /// directory (e.g. ../shared/unimal/train) instead of generated ones.
+    #[arg(long, requires = "from_scratch")]
     pub robots: Option<PathBuf>,
 }
 
@@ -245,11 +270,57 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
 }
 
 pub fn run_demo(a: &DemoArgs) -> Result<()> {
-    super::demo::demo(&super::demo::DemoOptions {
+    if a.from_scratch {
+        anyhow::ensure!(
+            !a.json,
+            "--json is for the transfer demo, not --from-scratch"
+        );
+        return super::demo::demo(&super::demo::DemoOptions {
+            out: a.out.clone(),
+            device: a.device,
+            iterations: a.iterations,
+            robots: a.robots.clone(),
+        })
+        .map(|_| ());
+    }
+    if a.base.is_none() {
+        if let Err(e) = super::demo_transfer::shipped_base() {
+            // Until a base ships, the main job stays the from-scratch demo.
+            anyhow::ensure!(!a.json && a.robot.is_none(), "{e:#}");
+            eprintln!(
+                "demo: {e:#}\ndemo: running the from-scratch demo instead (`demo --from-scratch`)"
+            );
+            return super::demo::demo(&super::demo::DemoOptions {
+                out: a.out.clone(),
+                device: a.device,
+                iterations: None,
+                robots: None,
+            })
+            .map(|_| ());
+        }
+    }
+    anyhow::ensure!(
+        a.device == DeviceArg::Auto,
+        "the transfer demo runs each finetune on the default device (auto); --device is for --from-scratch"
+    );
+    let r = super::demo_transfer::transfer(&super::demo_transfer::TransferOptions {
+        base: a.base.clone(),
+        robot: a.robot.clone(),
         out: a.out.clone(),
-        device: a.device,
-        iterations: a.iterations,
-        robots: a.robots.clone(),
-    })
-    .map(|_| ())
+        steps: a.steps,
+        seed: a.seed,
+        jobs: a.jobs,
+    })?;
+    if a.json {
+        println!("{}", serde_json::to_string(&r)?);
+    } else {
+        println!();
+        print!("{}", r.table());
+        println!(
+            "\nruns and report: {} (report.html: {})",
+            r.dir.display(),
+            r.dir.join("report/report.html").display()
+        );
+    }
+    Ok(())
 }

@@ -117,7 +117,8 @@ pub fn plan_runs(spec: &Spec, dir: &Path) -> Result<Vec<PlanRun>> {
                 .map(|p| rel(p))
                 .collect::<Result<_>>()?;
             for (r, robot_file) in robots.iter().enumerate() {
-                for (seed, base) in bases.iter().enumerate().take(spec.seeds) {
+                for (i, base) in bases.iter().enumerate().take(spec.seeds) {
+                    let seed = spec.first_seed + i as u64;
                     let id = safe_name(&format!("{task}-{}-r{}-s{seed}", m.name, r + 1));
                     if !ids.insert(id.clone()) {
                         bail!(
@@ -134,14 +135,14 @@ pub fn plan_runs(spec: &Spec, dir: &Path) -> Result<Vec<PlanRun>> {
                         robot: r + 1,
                         robot_file: robot_file.clone(),
                         task: task.clone(),
-                        seed: seed as u64,
+                        seed,
                         base: base.clone(),
                         steps: spec.steps,
                         eval_episodes: spec.eval_episodes,
                         deterministic: spec.deterministic,
                         config: config.clone(),
                         checkpoint_every: spec.checkpoint_every,
-                        prefix_init_dir: prefix_inits.get(seed).cloned(),
+                        prefix_init_dir: prefix_inits.get(i).cloned(),
                     });
                 }
             }

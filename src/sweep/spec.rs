@@ -33,6 +33,9 @@ struct RawSpec {
     bases: Vec<PathBuf>,
     robots: Vec<PathBuf>,
     seeds: usize,
+    /// The first run seed: seed i (of `seeds`) runs with first_seed + i.
+    #[serde(default)]
+    first_seed: u64,
     steps: u64,
     #[serde(default = "default_eval_episodes")]
     eval_episodes: usize,
@@ -103,6 +106,9 @@ pub struct Spec {
     /// Every robot file, in spec order (a directory's files sorted by name).
     pub robots: Vec<PathBuf>,
     pub seeds: usize,
+    /// Run seeds are first_seed, first_seed + 1, …; bases[i] still goes to
+    /// the i-th.
+    pub first_seed: u64,
     pub steps: u64,
     pub eval_episodes: usize,
     pub deterministic: bool,
@@ -260,6 +266,7 @@ impl Spec {
             bases,
             robots,
             seeds: raw.seeds,
+            first_seed: raw.first_seed,
             steps: raw.steps,
             eval_episodes: raw.eval_episodes,
             deterministic: raw.deterministic,

@@ -1,0 +1,256 @@
+//! `morphadapt demo`: the transfer in one command. A pretrained base (the
+//! shipped flat base unless `--base`) meets a robot it has never seen
+//! (`--robot`, else the first generated robot that passes the viability
+//! test); the base is evaluated zero-shot, then finetuned with the decoder,
+//! LoRA in the last layer, a prefix at the last layer and end to end, each
+//! with the same step budget. The runs are a one-seed sweep (plan, pool,
+//! report), so they resume and report like any sweep.
+
+use super::demo::viable_robots;
+use super::metrics::read_rows;
+use crate::model::actor_critic::infer_config;
+use crate::sweep::plan::{write_plan, Plan};
+use crate::sweep::pool::run_pool;
+use crate::sweep::spec::Spec;
+use crate::sweep::task::RunResult;
+use crate::util::atomic::write_atomic;
+use anyhow::{bail, Context, Result};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// configs/finetune/demo.toml, built into the binary.
+pub const DEMO_FINETUNE: &str = include_str!("../../configs/finetune/demo.toml");
+/// The shipped base the demo adapts, relative to the repository root.
+pub const SHIPPED_BASE: &str = "assets/bases/flat-s1/base.safetensors";
+/// Env steps per finetune run (default).
+pub const DEMO_STEPS: u64 = 200_000;
+/// Evaluation episodes of each method's final policy (sampled actions).
+pub const DEMO_EVAL_EPISODES: usize = 16;
+
+pub struct TransferOptions {
+    pub base: Option<PathBuf>,
+    pub robot: Option<PathBuf>,
+    pub out: Option<PathBuf>,
+    pub steps: u64,
+    pub seed: u64,
+    pub jobs: usize,
+}
+
+/// One line of the demo's table (and of `--json`'s `rows`).
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub method: String,
+    pub trainable_params: u64,
+    pub trainable_ratio: f64,
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub wall_s: f64,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct TransferResult {
+    pub robot: PathBuf,
+    pub base: PathBuf,
+    pub rows: Vec<Row>,
+    /// Where the runs and report.html are.
+    #[serde(skip)]
+    pub dir: PathBuf,
+}
+
+/// The shipped base: under the working directory, else under the source
+/// tree the binary was built from.
+pub fn shipped_base() -> Result<PathBuf> {
+    let here = PathBuf::from(SHIPPED_BASE);
+    if here.is_file() {
+        return Ok(here);
+    }
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_BASE);
+    if built.is_file() {
+        return Ok(built);
+    }
+    bail!(
+        "no shipped base: neither ./{SHIPPED_BASE} nor {} exists; pass --base CK (a checkpoint of `morphadapt pretrain`)",
+        built.display()
+    )
+}
+
+/// The demo's methods: TOML `[[method]]` tables for a base of `layers`
+/// encoder layers (the last one is `layers - 1`).
+fn methods(layers: usize) -> String {
+    let last = layers - 1;
+    format!(
+        r#"
+[[method]]
+name = "Zero Shot"
+method = "zero-shot"
+
+[[method]]
+name = "Decoder Only"
+method = "decoder"
+
+[[method]]
+name = "Lora (layer {last})"
+group = "Lora"
+method = "lora"
+layers = [{last}]
+lora_targets = ["attn", "mlp"]
+rank = 8
+alpha = 16
+
+[[method]]
+name = "Prefix (layer {last})"
+group = "Prefix"
+method = "prefix"
+prefix_tokens = 10
+prefix_layer = {last}
+prefix_init = "normal"
+
+[[method]]
+name = "Full Model (e2e)"
+group = "Full Model"
+method = "e2e"
+"#
+    )
+}
+
+fn toml_str(p: &Path) -> String {
+    toml::Value::String(p.to_string_lossy().into_owned()).to_string()
+}
+
+fn new_dir_name() -> PathBuf {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    std::env::temp_dir().join(format!("morphadapt-demo-{}-{secs}", std::process::id()))
+}
+
+/// Plans (or picks up) the demo's sweep in `dir`, runs it, writes the report.
+pub fn transfer(o: &TransferOptions) -> Result<TransferResult> {
+    let base = match &o.base {
+        Some(b) => b.clone(),
+        None => shipped_base()?,
+    };
+    let base = base
+        .canonicalize()
+        .with_context(|| format!("base {}: not found", base.display()))?;
+    let ck = super::checkpoint::Checkpoint::load(&base)?;
+    let mc = infer_config(&ck).with_context(|| format!("base {}", base.display()))?;
+    let dir = o.out.clone().unwrap_or_else(new_dir_name);
+    let spec_path = dir.join("demo.toml");
+    if dir.join("plan.jsonl").is_file() {
+        eprintln!("demo: picking up the demo in {}", dir.display());
+    } else {
+        if dir.exists() && std::fs::read_dir(&dir).map_or(true, |mut d| d.next().is_some()) {
+            bail!(
+                "{} already exists and is not a demo directory: choose another --out",
+                dir.display()
+            );
+        }
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let robot = match &o.robot {
+            Some(r) => {
+                std::path::absolute(r).with_context(|| format!("resolving {}", r.display()))?
+            }
+            None => {
+                let (files, tried) = viable_robots(1, &dir)?;
+                eprintln!(
+                    "demo: generated {tried} UNIMAL robots, kept the first that stands and survives random actions"
+                );
+                std::path::absolute(&files[0])?
+            }
+        };
+        // the robot must load before any run starts
+        crate::sim::vec_env::Robot::load(&robot)?;
+        let cfg = dir.join("finetune.toml");
+        write_atomic(&cfg, DEMO_FINETUNE.as_bytes())?;
+        let spec = format!(
+            "name = \"demo\"\ntask = \"flat\"\nconfig = \"finetune.toml\"\nbases = [{}]\nrobots = [{}]\nseeds = 1\nfirst_seed = {}\nsteps = {}\neval_episodes = {DEMO_EVAL_EPISODES}\n{}",
+            toml_str(&base),
+            toml_str(&robot),
+            o.seed,
+            o.steps,
+            methods(mc.layers)
+        );
+        write_atomic(&spec_path, spec.as_bytes())?;
+        write_plan(&Spec::load(&spec_path)?, &dir)?;
+    }
+    let plan = Plan::load(&dir)?;
+    let robot = plan.resolve(&plan.runs[0].robot_file);
+    let robot = robot.canonicalize().unwrap_or(robot);
+    eprintln!(
+        "demo: base {} ({} layers, d {}), robot {}; {} env steps per method, seed {}; runs in {}",
+        base.display(),
+        mc.layers,
+        mc.d_model,
+        robot.display(),
+        plan.runs[0].steps,
+        plan.runs[0].seed,
+        dir.display()
+    );
+    let outcome = run_pool(&dir, o.jobs)?;
+    if outcome.code != 0 {
+        // stopped by a signal: the runs resume with the same command
+        std::process::exit(outcome.code);
+    }
+    if outcome.done < outcome.total {
+        bail!(
+            "{} of the demo's {} runs did not finish: see {} and `morphadapt sweep status {}`",
+            outcome.total - outcome.done,
+            outcome.total,
+            dir.join("logs").display(),
+            dir.display()
+        );
+    }
+    let report = crate::report::Report::build(&dir, 2000, 0)?;
+    let report_dir = dir.join("report");
+    if report_dir.exists() {
+        std::fs::remove_dir_all(&report_dir)
+            .with_context(|| format!("replacing {}", report_dir.display()))?;
+    }
+    report.write(&report_dir)?;
+    let mut rows = Vec::new();
+    for r in &plan.runs {
+        let run_dir = plan.dir.run(&r.id);
+        let res = RunResult::load(&run_dir.join("result.json"))?;
+        let wall_s = read_rows(&run_dir.join("metrics.jsonl"))
+            .ok()
+            .and_then(|rows| rows.last().map(|x| x.wall_s))
+            .unwrap_or(0.0);
+        rows.push(Row {
+            method: r.method.clone(),
+            trainable_params: res.trainable_params,
+            trainable_ratio: res.trainable_ratio,
+            return_mean: res.final_return_mean,
+            return_std: res.final_return_std,
+            wall_s,
+        });
+    }
+    Ok(TransferResult {
+        robot,
+        base,
+        rows,
+        dir,
+    })
+}
+
+impl TransferResult {
+    /// The demo's table: method, trainable params, trainable %, return
+    /// (mean ± std over the evaluation episodes), wall time.
+    pub fn table(&self) -> String {
+        let mut s = format!(
+            "{:<22} {:>16} {:>11} {:>20} {:>8}\n",
+            "method", "trainable params", "trainable %", "return (mean ± std)", "wall s"
+        );
+        for r in &self.rows {
+            s.push_str(&format!(
+                "{:<22} {:>16} {:>11.4} {:>20} {:>8.0}\n",
+                r.method,
+                crate::peft::counts::thousands(r.trainable_params as usize),
+                100.0 * r.trainable_ratio,
+                format!("{:.1} ± {:.1}", r.return_mean, r.return_std),
+                r.wall_s
+            ));
+        }
+        s
+    }
+}

@@ -1,0 +1,167 @@
+//! `morphadapt demo` (the transfer): a base and a robot it has not seen,
+//! zero-shot then four finetune methods with one step budget, as a
+//! one-seed sweep with its report; `--json`'s fields; a second call picks
+//! the finished demo up without re-running it; a directory that is not a
+//! demo is refused.
+
+use morphadapt::model::{ActorCritic, ModelConfig, Task};
+use morphadapt::reference::CpuBackend;
+use morphadapt::sim::generate;
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("morphadapt-demo-{name}-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A small flat base: d 16, 3 layers.
+fn base(dir: &Path) -> PathBuf {
+    let b = CpuBackend::new();
+    let mut cfg = ModelConfig {
+        d_model: 16,
+        layers: 3,
+        heads: 2,
+        ff: 32,
+        std: 0.4,
+        ..ModelConfig::default()
+    };
+    cfg.set_task(Task::Flat, 0).unwrap();
+    let m = ActorCritic::new(&b, cfg, 3).unwrap();
+    let p = dir.join("base.safetensors");
+    m.save(&b, &p).unwrap();
+    p
+}
+
+fn robot(dir: &Path) -> PathBuf {
+    let g = generate::random_robot(47, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap();
+    generate::write_all(&[g], &dir.join("robot"))
+        .unwrap()
+        .remove(0)
+}
+
+fn demo(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_morphadapt"))
+        .arg("demo")
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn transfer_demo_runs_each_method_and_reports() {
+    let d = scratch("transfer");
+    let b = base(&d);
+    let r = robot(&d);
+    let out = d.join("demo");
+    let args = [
+        "--base",
+        b.to_str().unwrap(),
+        "--robot",
+        r.to_str().unwrap(),
+        "--steps",
+        "2048",
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ];
+    let o = demo(&args);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "demo failed: {err}");
+    let j: Value = serde_json::from_slice(&o.stdout).unwrap_or_else(|e| {
+        panic!(
+            "stdout is not one JSON object ({e}): {}",
+            String::from_utf8_lossy(&o.stdout)
+        )
+    });
+    assert_eq!(j["base"], b.canonicalize().unwrap().to_str().unwrap());
+    assert_eq!(j["robot"], r.canonicalize().unwrap().to_str().unwrap());
+    let rows = j["rows"].as_array().unwrap();
+    let methods: Vec<&str> = rows.iter().map(|r| r["method"].as_str().unwrap()).collect();
+    assert_eq!(
+        methods,
+        [
+            "Zero Shot",
+            "Decoder Only",
+            "Lora (layer 2)",
+            "Prefix (layer 2)",
+            "Full Model (e2e)"
+        ]
+    );
+    for row in rows {
+        for k in [
+            "trainable_params",
+            "trainable_ratio",
+            "return_mean",
+            "return_std",
+            "wall_s",
+        ] {
+            assert!(row[k].is_number(), "{k} in {row}");
+        }
+    }
+    let ratio = |i: usize| rows[i]["trainable_ratio"].as_f64().unwrap();
+    assert_eq!(rows[0]["trainable_params"], 0);
+    // e2e trains all but the fixed action std
+    assert!(ratio(4) > 0.99 && ratio(4) < 1.0, "{}", ratio(4));
+    for i in 1..4 {
+        assert!(
+            ratio(i) > 0.0 && ratio(i) < 0.5,
+            "{}: {}",
+            methods[i],
+            ratio(i)
+        );
+    }
+    // every finetune ran one iteration: its wall time is recorded
+    for row in &rows[1..] {
+        assert!(row["wall_s"].as_f64().unwrap() > 0.0, "{row}");
+    }
+    assert!(out.join("report/report.html").is_file());
+    assert!(out.join("plan.jsonl").is_file());
+    // a second call finds every run finished: the same rows, nothing re-run
+    let again = demo(&args);
+    assert!(
+        again.status.success(),
+        "{}",
+        String::from_utf8_lossy(&again.stderr)
+    );
+    let j2: Value = serde_json::from_slice(&again.stdout).unwrap();
+    assert_eq!(j2["rows"], j["rows"]);
+    assert!(String::from_utf8_lossy(&again.stderr).contains("0 to run"));
+}
+
+#[test]
+fn demo_refuses_a_directory_that_is_not_a_demo() {
+    let d = scratch("refuse");
+    let b = base(&d);
+    let r = robot(&d);
+    let out = d.join("busy");
+    std::fs::create_dir_all(&out).unwrap();
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let o = demo(&[
+        "--base",
+        b.to_str().unwrap(),
+        "--robot",
+        r.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("busy") && err.contains("--out"), "{err}");
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 1);
+    // a base that is not a checkpoint: exit 1 naming it, no directory made
+    let o = demo(&[
+        "--base",
+        r.to_str().unwrap(),
+        "--robot",
+        r.to_str().unwrap(),
+        "--out",
+        d.join("new").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains(r.file_name().unwrap().to_str().unwrap()));
+    assert!(!d.join("new").exists());
+}
