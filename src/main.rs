@@ -61,6 +61,8 @@ enum BenchCmd {
     Train(exp::cli::BenchTrainArgs),
     /// The same with a PEFT method applied: what each method costs.
     Finetune(exp::bench_finetune::BenchFinetuneArgs),
+    /// Peak resident memory over a long run of the quick config: does it stay flat?
+    Memory(exp::bench_memory::BenchMemoryArgs),
 }
 
 fn main() {
@@ -72,6 +74,7 @@ fn main() {
         Cmd::Bench(BenchCmd::Env(a)) => sim::cli::run_bench_env(&a),
         Cmd::Bench(BenchCmd::Train(a)) => exp::cli::run_bench_train(&a),
         Cmd::Bench(BenchCmd::Finetune(a)) => exp::bench_finetune::run(&a),
+        Cmd::Bench(BenchCmd::Memory(a)) => exp::bench_memory::run(&a),
         Cmd::Morph(c) => sim::cli::run_morph(c),
         Cmd::Env(c) => sim::cli::run_env(c),
         Cmd::Policy(c) => exp::cli::run_policy(c),

@@ -46,6 +46,7 @@ fn trace_records_the_evaluated_episode() {
             iterations: None,
             seed: None,
             checkpoint_every: None,
+            keep_checkpoints: None,
             resume: false,
             progress: false,
             base: None,

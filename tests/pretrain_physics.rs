@@ -49,6 +49,7 @@ fn run(d: &Path, out: &str) -> Vec<morphadapt::exp::metrics::MetricsRow> {
             iterations: None,
             seed: None,
             checkpoint_every: None,
+            keep_checkpoints: None,
             resume: false,
             progress: false,
             base: None,

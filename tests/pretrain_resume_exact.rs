@@ -78,6 +78,7 @@ fn opts(d: &Path, out: &str) -> PretrainOptions {
         iterations: None,
         seed: None,
         checkpoint_every: None,
+        keep_checkpoints: None,
         resume: false,
         progress: false,
         base: None,

@@ -3,8 +3,10 @@
 //! results collected, finished runs skipped, failures recorded and listed,
 //! the pool stopped (SIGTERM, or SIGKILL of the pool alone) and re-run giving
 //! the results of an uninterrupted run. The same with the real
-//! `morphadapt finetune` (tiny budgets), which skips while it is missing from
-//! the build (MORPHADAPT_TEST_FINETUNE_BIN may name another build's binary).
+//! `morphadapt finetune` (tiny budgets), also with the pool, its tasks and
+//! their finetunes all killed at once; these skip while finetune is missing
+//! from the build (MORPHADAPT_TEST_FINETUNE_BIN may name another build's
+//! binary).
 
 mod sweep_common;
 use std::path::{Path, PathBuf};
@@ -295,7 +297,62 @@ fn bad_arguments_exit_1() {
     drop(held);
 }
 
+/// The children of every process, from /proc.
+fn children_of(pid: u32) -> Vec<u32> {
+    let mut out = Vec::new();
+    for e in std::fs::read_dir("/proc").unwrap().flatten() {
+        let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(e.path().join("stat")) else {
+            continue;
+        };
+        // "pid (comm) state ppid ...": comm may hold spaces and parentheses
+        let rest = &stat[stat.rfind(')').unwrap() + 2..];
+        let ppid: u32 = rest.split(' ').nth(1).unwrap().parse().unwrap();
+        if ppid == pid {
+            out.push(p);
+        }
+    }
+    out
+}
+
+/// SIGKILL to `pid` and all its descendants at once: each is stopped
+/// (SIGSTOP) first, so that none sees another die (a task recording its
+/// finetune's death, a finetune getting its parent's death signal).
+fn kill_tree(pid: u32) -> usize {
+    let mut frozen = vec![pid];
+    unsafe { libc::kill(pid as i32, libc::SIGSTOP) };
+    let mut i = 0;
+    while i < frozen.len() {
+        for c in children_of(frozen[i]) {
+            if !frozen.contains(&c) {
+                unsafe { libc::kill(c as i32, libc::SIGSTOP) };
+                frozen.push(c);
+            }
+        }
+        i += 1;
+    }
+    for &p in &frozen {
+        unsafe { libc::kill(p as i32, libc::SIGKILL) };
+    }
+    frozen.len()
+}
+
+/// How a running pool is stopped.
+#[derive(Clone, Copy)]
+enum Stop {
+    /// A signal to the pool process alone.
+    Pool(i32),
+    /// SIGKILL to the pool, its tasks and their finetunes.
+    Tree,
+}
+
 fn stop_and_rerun(ft: &Finetune, name: &str, sig: i32) {
+    stop_and_rerun_with(ft, name, Stop::Pool(sig));
+}
+
+fn stop_and_rerun_with(ft: &Finetune, name: &str, stop: Stop) {
     let root = setup(name, ft);
     let reference = plan(&root, "ref");
     run_ok(&mut pool(&reference, ft, 2));
@@ -304,9 +361,18 @@ fn stop_and_rerun(ft: &Finetune, name: &str, sig: i32) {
     wait_for("a first metrics row", Duration::from_secs(120), || {
         any_metrics(&dir)
     });
-    unsafe { libc::kill(p.id() as i32, sig) };
+    match stop {
+        Stop::Pool(sig) => unsafe {
+            libc::kill(p.id() as i32, sig);
+        },
+        Stop::Tree => {
+            let n = kill_tree(p.id());
+            // the pool, at least one task and its finetune
+            assert!(n >= 3, "killed {n} processes");
+        }
+    }
     let st = p.wait().unwrap();
-    if sig == libc::SIGTERM {
+    if let Stop::Pool(libc::SIGTERM) = stop {
         assert_eq!(st.code(), Some(143), "the pool passes the signal's code on");
     }
     // a killed pool's tasks get SIGTERM (parent death) and stop too
@@ -351,6 +417,16 @@ fn real_finetune_pool_killed_and_rerun_matches() {
         return;
     };
     stop_and_rerun(&Finetune::Real(program), "real-kill", libc::SIGKILL);
+}
+
+#[test]
+fn real_finetune_pool_and_children_killed_then_rerun_matches() {
+    let Some(program) = real_finetune("real_finetune_pool_and_children_killed_then_rerun_matches")
+    else {
+        return;
+    };
+    // the finetunes leave their run locks and partial files behind
+    stop_and_rerun_with(&Finetune::Real(program), "real-tree", Stop::Tree);
 }
 
 #[test]

@@ -245,6 +245,18 @@ impl Checkpoint {
     }
 
     /// Writes atomically (temporary sibling, then rename).
+    /// The first tensor (by name) holding a NaN or an infinity: its name,
+    /// the index and the value. Loading refuses such a file, so a writer
+    /// checks this first.
+    pub fn first_non_finite(&self) -> Option<(&str, usize, f32)> {
+        self.tensors.iter().find_map(|(name, t)| {
+            t.data
+                .iter()
+                .position(|v| !v.is_finite())
+                .map(|i| (name.as_str(), i, t.data[i]))
+        })
+    }
+
     pub fn save(&self, path: &Path) -> Result<()> {
         let bytes = self.to_bytes()?;
         crate::util::atomic::write_atomic(path, &bytes)

@@ -147,6 +147,10 @@ pub struct RunConfig {
     /// (the lr schedule spans them).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub iterations: Option<usize>,
+    /// Keep only the last K iteration checkpoints (with, for a run from a
+    /// base, their adapter directories) besides init and final; None: all.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep_checkpoints: Option<usize>,
 }
 
 fn d_checkpoint_every() -> usize {
@@ -158,6 +162,7 @@ impl Default for RunConfig {
         RunConfig {
             checkpoint_every: d_checkpoint_every(),
             iterations: None,
+            keep_checkpoints: None,
         }
     }
 }
@@ -269,6 +274,12 @@ impl Config {
         }
         if self.run.checkpoint_every == 0 {
             bail!("run.checkpoint_every must be > 0");
+        }
+        if self.run.keep_checkpoints == Some(0) {
+            bail!(
+                "run.keep_checkpoints = 0: must be > 0 (the last iteration checkpoint is what \
+                 --resume continues from)"
+            );
         }
         if self.run.iterations == Some(0) {
             bail!("run.iterations must be > 0");

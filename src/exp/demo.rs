@@ -185,6 +185,7 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
             iterations: o.iterations,
             seed: None,
             checkpoint_every: None,
+            keep_checkpoints: None,
             resume: false,
             progress: true,
             base: None,

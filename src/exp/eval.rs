@@ -215,6 +215,14 @@ pub fn episode_returns<E: VecEnvApi, P: PolicyApi>(
         if ret.iter().all(Option::is_some) {
             break;
         }
+        if let Some(signal) = crate::util::signals::pending() {
+            // only a run loop installs the handler: a finetune's evaluation
+            return Err(crate::util::signals::Stopped {
+                signal,
+                checkpoint: None,
+            }
+            .into());
+        }
         let mut obs = env.observe();
         obs_norm.normalize(&mut obs.obs);
         let (mut mu, _) = policy.act(&obs)?;

@@ -17,7 +17,7 @@ use super::checkpoint::Checkpoint;
 use super::config::Config;
 use super::eval::{episode_returns, ActionNoise};
 use super::pretrain::{parse_task, EnvFactory, Plan, RunLayout, RunStart, META_TASK};
-use super::run_loop::{refuse_existing, resume_plan};
+use super::run_loop::{claim_new, refuse_existing, resume_plan};
 use crate::device::{Backend, DeviceArg};
 use crate::model::actor_critic::infer_config;
 use crate::model::ActorCritic;
@@ -27,6 +27,7 @@ use crate::rl::device_policy::DevicePolicy;
 use crate::rl::ppo::PpoState;
 use crate::rl::state_io;
 use crate::util::atomic::write_atomic;
+use crate::util::signals::Stopped;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -56,6 +57,9 @@ pub struct FinetuneOptions {
     pub seed: Option<u64>,
     pub device: DeviceArg,
     pub checkpoint_every: Option<usize>,
+    /// Keep only the last K iteration checkpoints and adapters (besides
+    /// init and final).
+    pub keep_checkpoints: Option<usize>,
     pub resume: bool,
     pub eval_episodes: usize,
     /// Final evaluation at the mean action (default: sampled actions, as
@@ -272,6 +276,16 @@ impl RunStart for BaseStart {
         }
         Ok(())
     }
+
+    fn remove_beside(&self, layout: &RunLayout, tag: &str) -> Result<()> {
+        let dir = adapter_dir(layout, tag);
+        match std::fs::remove_dir_all(&dir) {
+            Err(e) if e.kind() != std::io::ErrorKind::NotFound => {
+                Err(e).with_context(|| format!("removing {}", dir.display()))
+            }
+            _ => Ok(()),
+        }
+    }
 }
 
 /// What a run from a base takes from it: the model sizes, the fixed action
@@ -323,6 +337,9 @@ fn setup(o: &FinetuneOptions, layout: &RunLayout) -> Result<Setup> {
             }
             if let Some(k) = o.checkpoint_every {
                 cfg.run.checkpoint_every = k;
+            }
+            if o.keep_checkpoints.is_some() {
+                cfg.run.keep_checkpoints = o.keep_checkpoints;
             }
         })?;
         let start = BaseStart::from_run(layout, plan.cfg.seed)?;
@@ -376,6 +393,9 @@ fn setup(o: &FinetuneOptions, layout: &RunLayout) -> Result<Setup> {
     }
     if let Some(k) = o.checkpoint_every {
         cfg.run.checkpoint_every = k;
+    }
+    if o.keep_checkpoints.is_some() {
+        cfg.run.keep_checkpoints = o.keep_checkpoints;
     }
     cfg.validate()
         .with_context(|| format!("{origin} with the command-line overrides"))?;
@@ -450,34 +470,36 @@ fn run_on<B: Backend, F: EnvFactory>(
     let task = plan.cfg.env.task.clone();
     let seed = plan.cfg.seed;
     let t0 = std::time::Instant::now();
-    let (model, obs_norm, env_steps, record) = if start.spec.method == Method::ZeroShot {
-        let (m, ck) = start.model(b)?;
-        let record = start.record(&m);
-        if o.verbose {
-            eprintln!("{}", Counts::of(&m).line());
-        }
-        std::fs::create_dir_all(&layout.root)
-            .with_context(|| format!("creating {}", layout.root.display()))?;
-        write_atomic(&layout.config(), plan.cfg.to_toml().as_bytes())?;
-        write_atomic(
-            &layout.robots(),
-            serde_json::to_string_pretty(&plan.robots)?.as_bytes(),
-        )?;
-        write_atomic(
-            &peft_json(layout),
-            serde_json::to_string_pretty(&record)?.as_bytes(),
-        )?;
-        let obs_norm =
-            state_io::obs_norm_or_fresh(&ck, m.config().proprio_dim(), plan.cfg.ppo.obs_clip)?;
-        (m, obs_norm, 0, record)
-    } else {
-        let (summary, m) = super::run_loop::run(b, plan, layout, factory, &start, o.progress)?;
-        let ck = Checkpoint::load(&summary.final_checkpoint)?;
-        let obs_norm = state_io::load_state(&ck)?.obs_norm;
-        let steps = summary.last.as_ref().map_or(0, |l| l.env_steps);
-        let record = start.record(&m);
-        (m, obs_norm, steps, record)
-    };
+    // the lock is held until eval.json is written
+    let (model, obs_norm, env_steps, record, _lock, final_checkpoint) =
+        if start.spec.method == Method::ZeroShot {
+            let (m, ck) = start.model(b)?;
+            let record = start.record(&m);
+            if o.verbose {
+                eprintln!("{}", Counts::of(&m).line());
+            }
+            let lock = claim_new(layout)?;
+            write_atomic(&layout.config(), plan.cfg.to_toml().as_bytes())?;
+            write_atomic(
+                &layout.robots(),
+                serde_json::to_string_pretty(&plan.robots)?.as_bytes(),
+            )?;
+            write_atomic(
+                &peft_json(layout),
+                serde_json::to_string_pretty(&record)?.as_bytes(),
+            )?;
+            let obs_norm =
+                state_io::obs_norm_or_fresh(&ck, m.config().proprio_dim(), plan.cfg.ppo.obs_clip)?;
+            (m, obs_norm, 0, record, lock, None)
+        } else {
+            let (summary, m) = super::run_loop::run(b, plan, layout, factory, &start, o.progress)?;
+            let ck = Checkpoint::load(&summary.final_checkpoint)?;
+            let obs_norm = state_io::load_state(&ck)?.obs_norm;
+            let steps = summary.last.as_ref().map_or(0, |l| l.env_steps);
+            let record = start.record(&m);
+            let fin = summary.final_checkpoint.clone();
+            (m, obs_norm, steps, record, summary.lock, Some(fin))
+        };
     let train_wall_s = t0.elapsed().as_secs_f64();
     let env = factory.make(
         std::slice::from_ref(&robot),
@@ -488,7 +510,16 @@ fn run_on<B: Backend, F: EnvFactory>(
     let std = model.std() as f64;
     let mut policy = DevicePolicy::new(b, model);
     let noise = (!start.eval_deterministic).then(|| ActionNoise::new(std, seed));
-    let rets = episode_returns(env, &mut policy, &obs_norm, noise)?;
+    let rets = episode_returns(env, &mut policy, &obs_norm, noise).map_err(|e| {
+        // a stop during the evaluation: --resume evaluates the final checkpoint
+        match e.downcast::<Stopped>() {
+            Ok(stop) => anyhow::Error::new(Stopped {
+                checkpoint: final_checkpoint.clone(),
+                ..stop
+            }),
+            Err(e) => e,
+        }
+    })?;
     let n = rets.len() as f64;
     let mean = rets.iter().sum::<f64>() / n;
     let sd = (rets.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / n).sqrt();

@@ -19,6 +19,10 @@ pub struct MetricsRow {
     pub approx_kl: f64,
     pub grad_norm: f64,
     pub lr: f64,
+    /// Minibatches of the update whose loss or gradients were not finite
+    /// (skipped: no Adam step). Rows written before it was counted read 0.
+    #[serde(default)]
+    pub nonfinite_updates: usize,
     /// Timing (not part of the determinism promise).
     pub fps: f64,
     pub wall_s: f64,
@@ -107,6 +111,7 @@ mod tests {
             approx_kl: 0.01,
             grad_norm: 0.4,
             lr: 3e-4,
+            nonfinite_updates: 0,
             fps: 100.0,
             wall_s: i as f64,
         }

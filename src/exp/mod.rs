@@ -2,6 +2,7 @@
 //! metrics.
 
 pub mod bench_finetune;
+pub mod bench_memory;
 pub mod bench_train;
 pub mod checkpoint;
 pub mod checkpoint_header;

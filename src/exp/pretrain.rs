@@ -73,6 +73,8 @@ pub struct PretrainOptions {
     pub iterations: Option<usize>,
     pub seed: Option<u64>,
     pub checkpoint_every: Option<usize>,
+    /// Keep only the last K iteration checkpoints (besides init and final).
+    pub keep_checkpoints: Option<usize>,
     pub resume: bool,
     /// Draw the progress bar (hidden anyway when stderr is not a terminal).
     pub progress: bool,
@@ -112,6 +114,9 @@ fn plan(o: &PretrainOptions, layout: &RunLayout) -> Result<Plan> {
             if let Some(k) = o.checkpoint_every {
                 cfg.run.checkpoint_every = k;
             }
+            if o.keep_checkpoints.is_some() {
+                cfg.run.keep_checkpoints = o.keep_checkpoints;
+            }
         });
     }
     let cfg_path = o.config.as_ref().context("--config is required")?;
@@ -125,6 +130,9 @@ fn plan(o: &PretrainOptions, layout: &RunLayout) -> Result<Plan> {
     }
     if let Some(k) = o.checkpoint_every {
         cfg.run.checkpoint_every = k;
+    }
+    if o.keep_checkpoints.is_some() {
+        cfg.run.keep_checkpoints = o.keep_checkpoints;
     }
     cfg.validate()
         .with_context(|| format!("{} with the command-line overrides", cfg_path.display()))?;

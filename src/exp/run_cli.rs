@@ -27,6 +27,10 @@ pub struct PretrainArgs {
     /// Save a checkpoint every K iterations (default: the config's run.checkpoint_every).
     #[arg(long)]
     pub checkpoint_every: Option<usize>,
+    /// Keep only the last K iteration checkpoints besides init and final
+    /// (default: the config's run.keep_checkpoints, else all).
+    #[arg(long, value_name = "K")]
+    pub keep_checkpoints: Option<usize>,
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
@@ -125,6 +129,10 @@ pub struct FinetuneArgs {
     /// Save a checkpoint (and adapter) every K iterations.
     #[arg(long)]
     pub checkpoint_every: Option<usize>,
+    /// Keep only the last K iteration checkpoints and adapters besides init
+    /// and final (default: the config's run.keep_checkpoints, else all).
+    #[arg(long, value_name = "K")]
+    pub keep_checkpoints: Option<usize>,
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
@@ -150,6 +158,7 @@ pub fn run_finetune(a: &FinetuneArgs) -> Result<()> {
             seed: a.seed,
             device: a.device,
             checkpoint_every: a.checkpoint_every,
+            keep_checkpoints: a.keep_checkpoints,
             resume: a.resume,
             eval_episodes: a.eval_episodes,
             eval_deterministic: a.eval_deterministic,
@@ -171,6 +180,7 @@ pub fn run_pretrain(a: &PretrainArgs) -> Result<()> {
             iterations: a.iterations,
             seed: a.seed,
             checkpoint_every: a.checkpoint_every,
+            keep_checkpoints: a.keep_checkpoints,
             resume: a.resume,
             progress: true,
             base: match (&a.base, a.method) {

@@ -18,6 +18,15 @@
 //! resumes, with a warning: its environments start fresh episodes from a
 //! seed derived from (seed, iteration), so the run differs from an
 //! uninterrupted one from there on.
+//!
+//! One process per run: RUN/.lock (`util::run_lock`) is taken when a new
+//! run's directory is created and, on `--resume`, once the checkpoint has
+//! loaded, before anything is written. SIGTERM and SIGINT (`util::signals`)
+//! are requests to stop: the iteration in progress finishes, its checkpoint
+//! is written and the run returns [`Stopped`] (exit 143 / 130). A checkpoint
+//! whose tensors hold a NaN or an infinity is never written.
+//! `run.keep_checkpoints = K` keeps the last K iteration checkpoints (and
+//! what `RunStart` writes beside them) besides init and final.
 
 use super::checkpoint::Checkpoint;
 use super::config::Config;
@@ -29,6 +38,8 @@ use crate::rl::env_api::{ObsBatch, VecEnvApi};
 use crate::rl::ppo::{IterStats, Ppo, PpoState};
 use crate::rl::state_io;
 use crate::util::atomic::write_atomic;
+use crate::util::run_lock::{RunLock, LOCK_FILE};
+use crate::util::signals::{self, Stopped};
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -79,6 +90,26 @@ impl RunLayout {
         self.checkpoints().join("final.safetensors")
     }
 
+    /// The iteration checkpoints `iter_*.safetensors` present, by iteration.
+    pub fn iteration_checkpoints(&self) -> Vec<(usize, PathBuf)> {
+        let mut out = Vec::new();
+        if let Ok(rd) = std::fs::read_dir(self.checkpoints()) {
+            for e in rd.flatten() {
+                let name = e.file_name().to_string_lossy().to_string();
+                if let Some(n) = name
+                    .strip_prefix("iter_")
+                    .and_then(|s| s.strip_suffix(".safetensors"))
+                {
+                    if let Ok(i) = n.parse() {
+                        out.push((i, e.path()));
+                    }
+                }
+            }
+        }
+        out.sort();
+        out
+    }
+
     /// The checkpoint with the most iterations done, and that count
     /// (final, then iter_*, then init).
     pub fn latest_checkpoint(&self) -> Result<Option<(PathBuf, usize)>> {
@@ -91,18 +122,8 @@ impl RunLayout {
         if self.init().exists() {
             consider(self.init(), 0);
         }
-        if let Ok(rd) = std::fs::read_dir(self.checkpoints()) {
-            for e in rd.flatten() {
-                let name = e.file_name().to_string_lossy().to_string();
-                if let Some(n) = name
-                    .strip_prefix("iter_")
-                    .and_then(|s| s.strip_suffix(".safetensors"))
-                {
-                    if let Ok(i) = n.parse() {
-                        consider(e.path(), i);
-                    }
-                }
-            }
+        for (i, p) in self.iteration_checkpoints() {
+            consider(p, i);
         }
         if self.final_().exists() {
             let ck = Checkpoint::load(&self.final_())?;
@@ -167,6 +188,18 @@ pub trait RunStart {
     ) -> Result<()> {
         Ok(())
     }
+
+    /// Removes what `before_checkpoint` wrote for `tag`: its checkpoint is
+    /// being pruned (`run.keep_checkpoints`). Called before the checkpoint
+    /// file itself is removed, so an interrupted prune is finished by the
+    /// next one.
+    fn remove_beside(&self, _layout: &RunLayout, _tag: &str) -> Result<()> {
+        Ok(())
+    }
+
+    /// Called after each iteration, once its metrics row and checkpoint (if
+    /// any) are written.
+    fn iteration_done(&self, _stats: &IterStats) {}
 }
 
 /// What a finished run reports.
@@ -180,6 +213,9 @@ pub struct RunSummary {
     pub init_checkpoint: PathBuf,
     pub train_wall_s: f64,
     pub last: Option<IterStats>,
+    /// RUN/.lock, held until the summary is dropped (finetune's evaluation
+    /// runs under it).
+    pub lock: RunLock,
 }
 
 /// The plan of `--resume`: the run's own config (with `adjust`'s
@@ -241,12 +277,15 @@ pub fn run_on_device<F: EnvFactory, S: RunStart>(
     }
 }
 
-/// Refuses to start a new run where one (or anything else) already is.
+/// Refuses to start a new run where one (or anything else) already is. A
+/// lone `.lock` is not a run: a process killed before it wrote anything
+/// left it (the new run takes it over), or a run is starting there (the
+/// lock refuses the new one, naming its PID).
 pub fn refuse_existing(layout: &RunLayout) -> Result<()> {
     let root = &layout.root;
     let occupied = root.is_file()
         || std::fs::read_dir(root)
-            .map(|mut d| d.next().is_some())
+            .map(|d| d.flatten().any(|e| e.file_name() != LOCK_FILE))
             .unwrap_or(false);
     if occupied {
         bail!(
@@ -255,6 +294,17 @@ pub fn refuse_existing(layout: &RunLayout) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Creates a new run's directory and takes its lock, then checks again
+/// that the directory holds no run (one may have started there since
+/// `refuse_existing`).
+pub fn claim_new(layout: &RunLayout) -> Result<RunLock> {
+    std::fs::create_dir_all(&layout.root)
+        .with_context(|| format!("creating {}", layout.root.display()))?;
+    let lock = RunLock::acquire(&layout.root)?;
+    refuse_existing(layout)?;
+    Ok(lock)
 }
 
 /// What the environments carry into a checkpoint: their state (None when
@@ -284,11 +334,21 @@ fn save_checkpoint<B: Backend, S: RunStart>(
         .file_stem()
         .map(|s| s.to_string_lossy().to_string())
         .unwrap_or_default();
-    meta.start.before_checkpoint(b, model, meta.layout, &tag)?;
     let (cfg, robots) = (meta.cfg, meta.robots);
     let mut ck = model.to_checkpoint(b);
     model.adam_to_checkpoint(b, &mut ck);
     state_io::save_state(state, &mut ck);
+    // checked before anything of this checkpoint (its adapter) is written
+    if let Some((name, i, v)) = ck.first_non_finite() {
+        bail!(
+            "refusing to write {}: tensor {name} holds {v} at index {i} after iteration {} \
+             (the update made the weights non-finite: lower ppo.lr, or check the base); \
+             the last checkpoint written is kept",
+            path.display(),
+            state.iteration
+        );
+    }
+    meta.start.before_checkpoint(b, model, meta.layout, &tag)?;
     if let Some(bytes) = env.env {
         state_io::save_env_state(&mut ck, bytes, env.pending_obs);
     }
@@ -317,6 +377,26 @@ fn save_training_checkpoint<B: Backend, E: VecEnvApi, S: RunStart>(
     save_checkpoint(b, &ppo.policy.model, &ppo.state, side, meta, path)
 }
 
+/// Removes all but the last `keep` iteration checkpoints (and what the
+/// start wrote beside them); a file that cannot be removed is a warning.
+fn prune_checkpoints<S: RunStart>(layout: &RunLayout, start: &S, keep: Option<usize>) {
+    let Some(keep) = keep else { return };
+    let all = layout.iteration_checkpoints();
+    let old = all.len().saturating_sub(keep);
+    for (_, p) in &all[..old] {
+        let tag = p
+            .file_stem()
+            .map(|s| s.to_string_lossy().to_string())
+            .unwrap_or_default();
+        let removed = start.remove_beside(layout, &tag).and_then(|()| {
+            std::fs::remove_file(p).with_context(|| format!("removing {}", p.display()))
+        });
+        if let Err(e) = removed {
+            eprintln!("warning: pruning old checkpoints (run.keep_checkpoints = {keep}): {e:#}");
+        }
+    }
+}
+
 /// Runs (or resumes) the plan to its last iteration and writes the final
 /// checkpoint; returns the trained model with the summary.
 pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
@@ -334,6 +414,8 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
     } = p;
     let iterations = cfg.iterations();
     let start_iter = resume_from.as_ref().map_or(0, |(_, i)| *i);
+    // from here a stop signal waits for a checkpoint
+    signals::install()?;
     let mut env = factory.make(
         &robots,
         &cfg.env.task,
@@ -344,7 +426,7 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
     let hfield_dim = probe.hfield.len() / probe.n.max(1);
     let obs_dim = probe.obs.len() / probe.n.max(1);
 
-    let (model, state, pending_obs) = match &resume_from {
+    let (model, state, pending_obs, lock) = match &resume_from {
         Some((path, _)) => {
             let (mut m, ck) = crate::peft::load_model(b, path)?;
             m.adam_from_checkpoint(b, &ck)?;
@@ -368,12 +450,14 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
                     None
                 }
             };
-            (m, state, pending)
+            // taken once the checkpoint has loaded: a bad one leaves the
+            // directory as it was
+            let lock = RunLock::acquire(&layout.root)?;
+            (m, state, pending, lock)
         }
         None => {
             let (m, s) = start.init(b, &cfg, hfield_dim, obs_dim, robots.len())?;
-            std::fs::create_dir_all(&layout.root)
-                .with_context(|| format!("creating {}", layout.root.display()))?;
+            let lock = claim_new(layout)?;
             write_atomic(&layout.config(), cfg.to_toml().as_bytes())?;
             write_atomic(
                 &layout.robots(),
@@ -390,7 +474,7 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
                 layout,
             };
             save_checkpoint(b, &m, &s, side, &meta, &layout.init())?;
-            (m, s, None)
+            (m, s, None, lock)
         }
     };
     if resume_from.is_some() {
@@ -429,6 +513,20 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
         .expect("valid template"),
     );
     bar.set_position(ppo.state.iteration as u64);
+    let keep = cfg.run.keep_checkpoints;
+    if let Some(signal) = signals::pending() {
+        // came while the run was set up: what it starts from is on disk
+        let checkpoint = match &resume_from {
+            Some((p, _)) => p.clone(),
+            None => layout.init(),
+        };
+        bar.abandon();
+        return Err(Stopped {
+            signal,
+            checkpoint: Some(checkpoint),
+        }
+        .into());
+    }
     let t0 = Instant::now();
     let mut last = None;
     let mut last_return: Option<f64> = None;
@@ -448,11 +546,25 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
             approx_kl: s.approx_kl,
             grad_norm: s.grad_norm,
             lr: s.lr,
+            nonfinite_updates: s.nonfinite_updates,
             fps,
             wall_s: wall0 + t0.elapsed().as_secs_f64(),
         })?;
-        if s.iteration % cfg.run.checkpoint_every == 0 && s.iteration < iterations {
+        // a stop (SIGTERM, SIGINT) after the last iteration lets the run finish
+        let stop = signals::pending().filter(|_| s.iteration < iterations);
+        let due = s.iteration % cfg.run.checkpoint_every == 0 || stop.is_some();
+        if due && s.iteration < iterations {
             save_training_checkpoint(b, &ppo, &meta, &layout.iter(s.iteration))?;
+            prune_checkpoints(layout, start, keep);
+        }
+        start.iteration_done(&s);
+        if let Some(signal) = stop {
+            bar.abandon();
+            return Err(Stopped {
+                signal,
+                checkpoint: Some(layout.iter(s.iteration)),
+            }
+            .into());
         }
         bar.set_position(s.iteration as u64);
         bar.set_message(format!(
@@ -474,6 +586,7 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
         init_checkpoint: layout.init(),
         train_wall_s: t0.elapsed().as_secs_f64(),
         last,
+        lock,
     };
     Ok((summary, ppo.policy.model))
 }

@@ -341,6 +341,25 @@ impl<B: Backend> ActorCritic<B> {
         }
     }
 
+    /// The global L2 norm of `grads` over the trainable parameters (what
+    /// `adam_step` clips by): NaN or infinite when any gradient is.
+    pub fn grad_norm(&self, b: &B, grads: &Grads<B::Tensor>) -> Result<f64> {
+        let mut gs = Vec::new();
+        for (i, p) in self.store.iter().enumerate() {
+            if p.trainable {
+                gs.push(
+                    grads.get(i).with_context(|| {
+                        format!("grad_norm: no gradient for trainable {}", p.name)
+                    })?,
+                );
+            }
+        }
+        if gs.is_empty() {
+            bail!("grad_norm: the model has no trainable parameters");
+        }
+        Ok(b.read_scalar(&b.grad_norm(&gs))[0] as f64)
+    }
+
     /// One Adam step (bias-corrected, global-norm clipping by
     /// `cfg.max_grad_norm`) over the trainable parameters. Returns the
     /// pre-clip gradient norm as a `[1]` tensor. Every trainable parameter

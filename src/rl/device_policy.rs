@@ -95,6 +95,14 @@ impl<B: Backend> PolicyApi for DevicePolicy<'_, B> {
         })
     }
 
+    fn gradient_norm(&mut self) -> Result<f64> {
+        let g = self
+            .pending
+            .as_ref()
+            .context("gradient_norm without compute_gradients")?;
+        self.model.grad_norm(self.b, &g.grads)
+    }
+
     fn apply_gradients(&mut self, cfg: &StepConfig) -> Result<f64> {
         let g = self
             .pending

@@ -113,6 +113,9 @@ pub trait PolicyApi {
         mb: &super::rollout::Samples,
         cfg: &StepConfig,
     ) -> Result<LossScalars>;
+    /// The global L2 norm of the last gradients, before clipping: NaN or
+    /// infinite when any gradient is (PPO then skips the step).
+    fn gradient_norm(&mut self) -> Result<f64>;
     /// One Adam step with the last gradients; returns the pre-clip grad norm.
     fn apply_gradients(&mut self, cfg: &StepConfig) -> Result<f64>;
 }

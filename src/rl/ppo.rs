@@ -4,6 +4,12 @@
 //! advantages over the whole rollout, then `epochs` passes of shuffled
 //! minibatches (forward, backward and Adam on the policy's device), stopping
 //! the update early when a minibatch's approx KL exceeds the target.
+//!
+//! A minibatch whose loss or gradient norm is not finite (a NaN or an
+//! infinity anywhere in the gradients shows in their norm) takes no Adam
+//! step: weights and Adam's moments stay as they were, and the iteration
+//! counts it (`nonfinite_updates`). [`MAX_NONFINITE_IN_A_ROW`] of them in a
+//! row stop the run with an error.
 
 use super::env_api::{Episode, LossScalars, ObsBatch, PolicyApi, StepConfig, VecEnvApi};
 use super::normalizer::{ObsNormalizer, RewardNormalizer};
@@ -12,7 +18,7 @@ use super::rollout::{RolloutBuffer, StepRecord, Widths};
 use super::schedule::LrSchedule;
 use crate::device::backend::{AdamConfig, PpoLossConfig};
 use crate::exp::config::PpoConfig;
-use anyhow::{ensure, Result};
+use anyhow::{bail, ensure, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -33,7 +39,12 @@ pub struct IterStats {
     pub lr: f64,
     /// Adam steps taken (fewer than epochs × minibatches after an early stop).
     pub updates: usize,
+    /// Minibatches whose loss or gradients were not finite (no step taken).
+    pub nonfinite_updates: usize,
 }
+
+/// Non-finite updates in a row (across iterations) that stop the run.
+pub const MAX_NONFINITE_IN_A_ROW: usize = 3;
 
 /// The state PPO carries from one iteration to the next (all of it saved
 /// in a checkpoint, so a resumed run goes on with the same statistics).
@@ -102,6 +113,8 @@ pub struct Ppo<E: VecEnvApi, P: PolicyApi> {
     buffer: RolloutBuffer,
     /// The normalised current observation (normalised once, when it arrived).
     current: Option<ObsBatch>,
+    /// Non-finite updates since the last finite one.
+    nonfinite_in_a_row: usize,
 }
 
 impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
@@ -138,6 +151,7 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
             state,
             buffer,
             current: None,
+            nonfinite_in_a_row: 0,
         })
     }
 
@@ -271,6 +285,7 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
         let mut order = stream(self.seed, it, MINIBATCH_ORDER);
         let mut sum = LossScalars::default();
         let (mut evaluated, mut updates, mut grad_norm_sum) = (0usize, 0usize, 0f64);
+        let mut nonfinite = 0usize;
         'epochs: for _ in 0..self.cfg.epochs {
             for idx in self
                 .buffer
@@ -278,11 +293,33 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
             {
                 let mb = self.buffer.gather(&idx);
                 let s = self.policy.compute_gradients(&mb, &step_cfg)?;
-                ensure!(
-                    s.loss.is_finite(),
-                    "PPO loss is not finite at iteration {}",
-                    it + 1
-                );
+                let norm = if s.loss.is_finite() {
+                    self.policy.gradient_norm()?
+                } else {
+                    f64::NAN
+                };
+                if !norm.is_finite() {
+                    nonfinite += 1;
+                    self.nonfinite_in_a_row += 1;
+                    let what = if s.loss.is_finite() {
+                        format!("gradient norm {norm}")
+                    } else {
+                        format!("loss {}", s.loss)
+                    };
+                    log::warn!("iteration {}: non-finite {what}: update skipped", it + 1);
+                    if self.nonfinite_in_a_row >= MAX_NONFINITE_IN_A_ROW {
+                        bail!(
+                            "iteration {}: {} PPO updates in a row had a non-finite loss or \
+                             gradient (the last: {what}); the run stops with the weights of \
+                             the last finite update (lower ppo.lr, or check the base's \
+                             weights and the rewards)",
+                            it + 1,
+                            self.nonfinite_in_a_row
+                        );
+                    }
+                    continue;
+                }
+                self.nonfinite_in_a_row = 0;
                 sum.pi_loss += s.pi_loss;
                 sum.val_loss += s.val_loss;
                 sum.approx_kl += s.approx_kl;
@@ -324,6 +361,7 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
             },
             lr,
             updates,
+            nonfinite_updates: nonfinite,
         })
     }
 }
@@ -381,6 +419,9 @@ mod tests {
         fn compute_gradients(&mut self, _mb: &Samples, _c: &StepConfig) -> Result<LossScalars> {
             Ok(LossScalars::default())
         }
+        fn gradient_norm(&mut self) -> Result<f64> {
+            Ok(0.0)
+        }
         fn apply_gradients(&mut self, _c: &StepConfig) -> Result<f64> {
             Ok(0.0)
         }
@@ -418,6 +459,9 @@ mod tests {
                 ..Default::default()
             })
         }
+        fn gradient_norm(&mut self) -> Result<f64> {
+            Ok(1.0)
+        }
         fn apply_gradients(&mut self, _c: &StepConfig) -> Result<f64> {
             Ok(1.0)
         }
@@ -435,6 +479,118 @@ mod tests {
         );
         assert_eq!(ppo.policy.0, 2);
         assert!((s.approx_kl - 0.25).abs() < 1e-12);
+    }
+
+    /// Env 0 is cut by the time limit and env 1 fails at every step (as in
+    /// `EndsEveryStep`); env 0's reward is 1e25 at the steps in `huge_at`
+    /// (counted over the env's life), so the value loss (V − R)² of those
+    /// samples, and only of those, overflows f32.
+    struct HugeReward {
+        huge_at: std::ops::Range<usize>,
+        t: usize,
+    }
+    impl VecEnvApi for HugeReward {
+        fn num_envs(&self) -> usize {
+            2
+        }
+        fn num_robots(&self) -> usize {
+            1
+        }
+        fn observe(&self) -> ObsBatch {
+            obs(2)
+        }
+        fn step(&mut self, act: &[f32]) -> Result<StepOut> {
+            let r0 = if self.huge_at.contains(&self.t) {
+                1e25
+            } else {
+                1.0
+            };
+            self.t += 1;
+            let mut out = EndsEveryStep.step(act)?;
+            out.reward[0] = r0;
+            Ok(out)
+        }
+        fn set_robot_weights(&mut self, _w: &[f64]) -> Result<()> {
+            Ok(())
+        }
+    }
+
+    type Real<'b> = crate::rl::device_policy::DevicePolicy<'b, crate::reference::CpuBackend>;
+
+    fn real_ppo(
+        b: &crate::reference::CpuBackend,
+        epochs: usize,
+        huge_at: std::ops::Range<usize>,
+    ) -> Ppo<HugeReward, Real<'_>> {
+        use crate::model::{ActorCritic, ModelConfig, Task};
+        let mut cfg = Config::parse(TINY, "tiny").unwrap().ppo;
+        cfg.normalize_reward = false;
+        cfg.target_kl = 0.0; // every minibatch is stepped or skipped
+        cfg.epochs = epochs;
+        let mut mc = ModelConfig {
+            d_model: 8,
+            layers: 1,
+            heads: 2,
+            ff: 16,
+            ..ModelConfig::default()
+        };
+        mc.set_task(Task::Flat, 0).unwrap();
+        let policy = Real::new(b, ActorCritic::new(b, mc, 3).unwrap());
+        let state = PpoState::new(&cfg, 624, 1);
+        let env = HugeReward { huge_at, t: 0 };
+        Ppo::new(cfg, 1, 10, env, policy, state).unwrap()
+    }
+
+    /// The model's tensors and Adam's moments.
+    fn weights_and_moments(p: &Real<'_>) -> Vec<(String, Vec<u32>)> {
+        let mut ck = p.model.to_checkpoint(p.b);
+        p.model.adam_to_checkpoint(p.b, &mut ck);
+        ck.tensors
+            .iter()
+            .map(|(k, t)| (k.clone(), t.data.iter().map(|x| x.to_bits()).collect()))
+            .collect()
+    }
+
+    #[test]
+    fn a_non_finite_loss_skips_its_step_and_three_in_a_row_stop() {
+        let b = crate::reference::CpuBackend::new();
+        // one epoch of 2 minibatches of 8; env 0's rewards are huge in iteration 2 on
+        let mut ppo = real_ppo(&b, 1, 8..usize::MAX);
+        let s = ppo.iteration().unwrap();
+        assert_eq!((s.updates, s.nonfinite_updates), (2, 0));
+        assert_eq!(ppo.policy.model.adam_steps(), 2);
+        let before = weights_and_moments(&ppo.policy);
+        // 8 of 16 samples overflow: both minibatches hold some
+        let s = ppo.iteration().unwrap();
+        assert_eq!((s.updates, s.nonfinite_updates), (0, 2));
+        assert_eq!(ppo.policy.model.adam_steps(), 2, "no Adam step counted");
+        assert!(
+            weights_and_moments(&ppo.policy) == before,
+            "a skipped update changed weights or moments"
+        );
+        assert!(s.pi_loss.is_finite() && s.val_loss.is_finite());
+        // the third in a row stops the run
+        let e = ppo.iteration().unwrap_err().to_string();
+        assert!(
+            e.contains("iteration 3: 3 PPO updates in a row had a non-finite loss"),
+            "{e}"
+        );
+        assert!(weights_and_moments(&ppo.policy) == before);
+    }
+
+    #[test]
+    fn finite_minibatches_still_step_around_a_non_finite_one() {
+        let b = crate::reference::CpuBackend::new();
+        // one huge sample: one minibatch of each of the 2 epochs holds it
+        let mut ppo = real_ppo(&b, 2, 3..4);
+        let s = ppo.iteration().unwrap();
+        assert_eq!((s.updates, s.nonfinite_updates), (2, 2));
+        assert_eq!(ppo.policy.model.adam_steps(), 2);
+        let ck = ppo.policy.model.to_checkpoint(&b);
+        assert_eq!(ck.first_non_finite(), None, "weights stay finite");
+        // the count is per iteration: the next one has no huge reward
+        let s = ppo.iteration().unwrap();
+        assert_eq!((s.updates, s.nonfinite_updates), (4, 0));
     }
 
     #[test]

@@ -1,7 +1,8 @@
 //! Small shared helpers: logging, atomic writes, the run-directory lock,
-//! stop signals.
+//! stop signals, resident memory.
 
 pub mod atomic;
+pub mod memory;
 pub mod progress;
 pub mod run_lock;
 pub mod signals;

@@ -6,8 +6,8 @@
 //! uniquely named sibling created with O_EXCL, which is then hard-linked to
 //! `.lock`; the link fails if `.lock` exists, so exactly one process gets it,
 //! and a reader never sees an empty lock. A lock whose PID is no longer a
-//! process (`kill(pid, 0)` fails with ESRCH) is stale: it is taken over, with
-//! a warning on stderr. Takeovers are serialised by an exclusive `flock` on
+//! process (`kill(pid, 0)` fails with ESRCH, or /proc shows a zombie) is
+//! stale: it is taken over, with a warning on stderr. Takeovers are serialised by an exclusive `flock` on
 //! DIR itself, so two processes cannot both take over the same stale lock.
 //! The lock is removed when the `RunLock` is dropped (a process that is
 //! killed leaves a stale lock, which the next run takes over).
@@ -30,7 +30,9 @@ pub struct RunLock {
     pid: u32,
 }
 
-/// Whether process `pid` exists (a process of another user counts).
+/// Whether process `pid` exists (a process of another user counts). A
+/// zombie does not: it has exited and waits for its parent to collect it,
+/// which may take a while where PID 1 is slow to reap orphans (containers).
 pub fn process_alive(pid: u32) -> bool {
     let Ok(p) = libc::pid_t::try_from(pid) else {
         return false;
@@ -40,7 +42,19 @@ pub fn process_alive(pid: u32) -> bool {
     }
     // SAFETY: signal 0 only checks that the process exists; nothing is sent.
     let r = unsafe { libc::kill(p, 0) };
-    r == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH)
+    let exists = r == 0 || std::io::Error::last_os_error().raw_os_error() != Some(libc::ESRCH);
+    exists && !is_zombie(pid)
+}
+
+/// Whether /proc says `pid` has exited (state Z, zombie, or X, dead).
+fn is_zombie(pid: u32) -> bool {
+    let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+        return false;
+    };
+    // "pid (comm) state ...": comm may hold spaces and parentheses
+    stat.rfind(')')
+        .and_then(|i| stat[i + 1..].split_whitespace().next())
+        .is_some_and(|state| state == "Z" || state == "X")
 }
 
 /// An exclusive `flock` on a directory, released when dropped.
@@ -209,5 +223,21 @@ mod tests {
         c.wait().unwrap();
         assert!(!process_alive(pid));
         assert!(!process_alive(0));
+    }
+
+    #[test]
+    fn an_exited_process_not_yet_collected_is_dead() {
+        let mut c = std::process::Command::new("true").spawn().unwrap();
+        let pid = c.id();
+        // a zombie until waited for
+        let t0 = std::time::Instant::now();
+        while !is_zombie(pid) {
+            assert!(t0.elapsed().as_secs() < 10, "`true` did not exit");
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        // SAFETY: signal 0 on our own child: it still exists for kill(2)
+        assert_eq!(unsafe { libc::kill(pid as libc::pid_t, 0) }, 0);
+        assert!(!process_alive(pid));
+        c.wait().unwrap();
     }
 }
