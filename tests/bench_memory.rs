@@ -66,12 +66,13 @@ fn a_short_run_reports_the_two_readings() {
     std::fs::remove_dir_all(&out).ok();
 }
 
-/// Minutes in a debug build: `cargo test --test bench_memory -- --ignored`.
-/// 4 envs × 128 steps per iteration instead of 8 × 256, to keep it short.
+/// The full quick config: 4–25 minutes with an optimised build
+/// (`CARGO_PROFILE_DEV_OPT_LEVEL=3 cargo test --test bench_memory --
+/// --ignored`), about an hour in the debug one.
 #[test]
 #[ignore]
 fn memory_stays_flat_over_300_quick_config_iterations() {
-    let r = bench(&["--envs", "4", "--timesteps", "128"]);
+    let r = bench(&[]);
     eprintln!("{}", serde_json::to_string_pretty(&r).unwrap());
     let growth = r["peak_growth_pct"].as_f64().unwrap();
     assert!(
