@@ -48,6 +48,7 @@ fn trace_records_the_evaluated_episode() {
             checkpoint_every: None,
             resume: false,
             progress: false,
+            physics: Default::default(),
             base: None,
         },
         &PhysicsFactory,
@@ -61,6 +62,7 @@ fn trace_records_the_evaluated_episode() {
         device: DeviceArg::Cpu,
         seed: 5,
         out: out.clone(),
+        physics: Default::default(),
     })
     .unwrap();
     assert_eq!(eps.len(), 2, "one episode per run robot");
@@ -78,6 +80,7 @@ fn trace_records_the_evaluated_episode() {
             seed: 5,
             adapter: None,
             sampled: false,
+            physics: Default::default(),
         },
         &PhysicsFactory,
     )

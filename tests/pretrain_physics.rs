@@ -51,6 +51,7 @@ fn run(d: &Path, out: &str) -> Vec<morphadapt::exp::metrics::MetricsRow> {
             checkpoint_every: None,
             resume: false,
             progress: false,
+            physics: Default::default(),
             base: None,
         },
         &PhysicsFactory,
@@ -86,6 +87,7 @@ fn tiny_physics_run_is_deterministic_and_evaluates() {
             seed: 0,
             adapter: None,
             sampled: false,
+            physics: Default::default(),
         },
         &PhysicsFactory,
     )

@@ -17,6 +17,7 @@ use morphadapt::rl::env_api::{ObsBatch, StepOut, VecEnvApi};
 use morphadapt::rl::physics_env::PhysicsFactory;
 use morphadapt::rl::state_io::{BLOB_ENV_STATE, BLOB_PENDING_OBS};
 use morphadapt::rl::toy_env::ToyFactory;
+use morphadapt::sim::physics_params::PhysicsParams;
 use std::path::{Path, PathBuf};
 
 /// An env that fails its step number `crash_at` (counted from 0) as a
@@ -61,9 +62,16 @@ struct CrashFactory<'a, F> {
 
 impl<F: EnvFactory> EnvFactory for CrashFactory<'_, F> {
     type Env = CrashEnv<F::Env>;
-    fn make(&self, robots: &[PathBuf], task: &str, n: usize, seed: u64) -> Result<Self::Env> {
+    fn make(
+        &self,
+        robots: &[PathBuf],
+        task: &str,
+        n: usize,
+        seed: u64,
+        physics: &PhysicsParams,
+    ) -> Result<Self::Env> {
         Ok(CrashEnv {
-            inner: self.inner.make(robots, task, n, seed)?,
+            inner: self.inner.make(robots, task, n, seed, physics)?,
             left: self.crash_at,
         })
     }
@@ -80,6 +88,7 @@ fn opts(d: &Path, out: &str) -> PretrainOptions {
         checkpoint_every: None,
         resume: false,
         progress: false,
+        physics: Default::default(),
         base: None,
     }
 }
@@ -226,6 +235,7 @@ fn physics_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
             seed: 0,
             adapter: None,
             sampled: false,
+            physics: Default::default(),
         },
         &PhysicsFactory,
     )

@@ -52,6 +52,7 @@ fn opts(d: &Path, out: &str) -> PretrainOptions {
         checkpoint_every: None,
         resume: false,
         progress: false,
+        physics: Default::default(),
         base: None,
     }
 }
@@ -149,6 +150,7 @@ fn eval_reports_every_robot_as_json() {
             seed: 0,
             adapter: None,
             sampled: false,
+            physics: Default::default(),
         },
         &TOY,
     )

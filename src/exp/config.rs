@@ -6,6 +6,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 
 pub use crate::model::config::ModelConfig;
+pub use crate::sim::physics_config::PhysicsConfig;
 
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -24,6 +25,10 @@ pub struct Config {
     pub ppo: PpoConfig,
     #[serde(default)]
     pub run: RunConfig,
+    /// The simulator's settings (`default` profile unless given). A run
+    /// writes it out in full (`PhysicsConfig::explicit`) into its config.
+    #[serde(default)]
+    pub physics: PhysicsConfig,
 }
 
 fn default_seed() -> u64 {
@@ -275,6 +280,7 @@ impl Config {
         }
         self.model.validate()?;
         self.check_model_size()?;
+        self.physics.validate()?;
         Ok(())
     }
 
@@ -361,6 +367,48 @@ mod tests {
         let bad = GOOD.replace("epochs = 2", "epochs = 2\nepohcs = 3");
         let e = format!("{:#}", Config::parse(&bad, "configs/x.toml").unwrap_err());
         assert!(e.contains("epohcs") && e.contains("configs/x.toml"), "{e}");
+    }
+
+    #[test]
+    fn physics_section_parses_and_round_trips() {
+        use crate::sim::physics_params::{JointLimits, PhysicsParams};
+        let c = Config::parse(GOOD, "good.toml").unwrap();
+        assert_eq!(c.physics.params(), PhysicsParams::default());
+        let text = format!(
+            "{GOOD}\n[physics]\nprofile = \"fast\"\nsubsteps = 2\njoint_limits = \"soft\"\n"
+        );
+        let c = Config::parse(&text, "p.toml").unwrap();
+        let p = c.physics.params();
+        assert_eq!(p.substeps, 2);
+        assert_eq!(p.joint_limits, JointLimits::Soft);
+        assert_eq!(p.solver_iterations, PhysicsParams::fast().solver_iterations);
+        let mut e = c.clone();
+        e.physics = e.physics.explicit();
+        let back = Config::parse(&e.to_toml(), "round").unwrap();
+        assert_eq!(back, e);
+        assert_eq!(back.physics.params(), p);
+    }
+
+    #[test]
+    fn physics_errors_name_key_and_file() {
+        let e = Config::parse(&format!("{GOOD}\n[physics]\nsubstep = 2\n"), "cfg/p.toml");
+        let e = format!("{:#}", e.unwrap_err());
+        assert!(e.contains("substep") && e.contains("cfg/p.toml"), "{e}");
+        let e = Config::parse(
+            &format!("{GOOD}\n[physics]\nsolver_iterations = 0\n"),
+            "cfg/p.toml",
+        );
+        let e = format!("{:#}", e.unwrap_err());
+        assert!(
+            e.contains("physics.solver_iterations") && e.contains("cfg/p.toml"),
+            "{e}"
+        );
+        let e = Config::parse(
+            &format!("{GOOD}\n[physics]\nprofile = \"slow\"\n"),
+            "cfg/p.toml",
+        );
+        let e = format!("{:#}", e.unwrap_err());
+        assert!(e.contains("slow") && e.contains("cfg/p.toml"), "{e}");
     }
 
     #[test]

@@ -187,6 +187,7 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
             checkpoint_every: None,
             resume: false,
             progress: true,
+            physics: Default::default(),
             base: None,
         },
         &PhysicsFactory,
@@ -202,6 +203,7 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
                 seed: 1,
                 adapter: None,
                 sampled: false,
+                physics: Default::default(),
             },
             &PhysicsFactory,
         )

@@ -4,12 +4,15 @@
 //! checkpoint; per robot, the mean and std of the return over N episodes.
 
 use super::checkpoint::Checkpoint;
-use super::pretrain::{list_robots, robot_name, EnvFactory, RunLayout, META_ROBOTS, META_TASK};
+use super::pretrain::{
+    list_robots, robot_name, EnvFactory, RunLayout, META_CONFIG, META_ROBOTS, META_TASK,
+};
 use crate::device::{Backend, DeviceArg};
 use crate::model::ActorCritic;
 use crate::rl::device_policy::DevicePolicy;
 use crate::rl::env_api::{PolicyApi, VecEnvApi};
 use crate::rl::state_io;
+use crate::sim::physics_config::{PhysicsArgs, PhysicsConfig};
 use anyhow::{bail, Context, Result};
 use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
@@ -45,6 +48,8 @@ pub struct EvalOptions {
     pub adapter: Option<PathBuf>,
     /// Sample actions from N(mu, std²) instead of taking the mean.
     pub sampled: bool,
+    /// Changes to the checkpoint's own physics (none: evaluate in it).
+    pub physics: PhysicsArgs,
 }
 
 /// Gaussian action noise for sampled evaluation, from its own seeded stream.
@@ -113,7 +118,9 @@ fn eval_on<B: Backend, F: EnvFactory>(
         robots,
         task,
         obs_norm,
+        physics,
     } = load_eval_setup(b, path, o.adapter.as_deref(), &o.robots, o.task.as_deref())?;
+    let physics = o.physics.apply(&physics)?.params();
     let std = model.std() as f64;
     let mut policy = DevicePolicy::new(b, model);
     let mut rows = Vec::new();
@@ -123,6 +130,7 @@ fn eval_on<B: Backend, F: EnvFactory>(
             &task,
             o.episodes,
             o.seed.wrapping_add(k as u64),
+            &physics,
         )?;
         let noise = o
             .sampled
@@ -153,6 +161,8 @@ pub struct EvalSetup<B: Backend> {
     pub robots: Vec<PathBuf>,
     pub task: String,
     pub obs_norm: crate::rl::normalizer::ObsNormalizer,
+    /// The physics the checkpoint was trained with.
+    pub physics: PhysicsConfig,
 }
 
 pub fn load_eval_setup<B: Backend>(
@@ -178,12 +188,24 @@ pub fn load_eval_setup<B: Backend>(
     // A `policy init` checkpoint has no statistics: identity (with the
     // default clip), as finetune then runs it.
     let obs_norm = state_io::obs_norm_or_fresh(&ck, model.config().proprio_dim(), 10.0)?;
+    let physics = checkpoint_physics(&ck)?;
     Ok(EvalSetup {
         model,
         robots,
         task,
         obs_norm,
+        physics,
     })
+}
+
+/// The physics a checkpoint was trained with: its config's `[physics]`
+/// (`fast` for a config written before the section existed); the
+/// `default` profile for a checkpoint without a config (`policy init`).
+pub fn checkpoint_physics(ck: &Checkpoint) -> Result<PhysicsConfig> {
+    match ck.meta(META_CONFIG) {
+        Some(text) => PhysicsConfig::of_stored(text, &format!("{} metadata", ck.origin())),
+        None => Ok(PhysicsConfig::default()),
+    }
 }
 
 /// The robot files a pretrain checkpoint was trained on.

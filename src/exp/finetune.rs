@@ -282,6 +282,11 @@ pub fn adopt_base(cfg: &mut Config, base: &crate::model::ModelConfig) {
     cfg.ppo.update_obs_norm = false;
 }
 
+/// Whether a TOML text (already parsed once) has the table `name`.
+fn has_section(text: &str, name: &str) -> bool {
+    toml::from_str::<toml::Table>(text).is_ok_and(|t| t.contains_key(name))
+}
+
 /// Checks a finetune config's `[model]`, if it has one, against the base.
 pub fn check_model_section(
     text: &str,
@@ -364,6 +369,10 @@ fn setup(o: &FinetuneOptions, layout: &RunLayout) -> Result<Setup> {
     });
     check_model_section(&text, &origin, &mc)?;
     let mut cfg = Config::parse(&text, &origin)?;
+    // a config without [physics] adapts in the physics the base learnt in
+    if !has_section(&text, "physics") {
+        cfg.physics = super::eval::checkpoint_physics(&ck)?;
+    }
     cfg.env.task = task;
     cfg.env.num_robots = 1;
     adopt_base(&mut cfg, &mc);
@@ -377,6 +386,7 @@ fn setup(o: &FinetuneOptions, layout: &RunLayout) -> Result<Setup> {
     if let Some(k) = o.checkpoint_every {
         cfg.run.checkpoint_every = k;
     }
+    cfg.physics = cfg.physics.explicit();
     cfg.validate()
         .with_context(|| format!("{origin} with the command-line overrides"))?;
     let robots = super::pretrain::list_robots(std::slice::from_ref(robot))?;
@@ -449,6 +459,7 @@ fn run_on<B: Backend, F: EnvFactory>(
     let robot = plan.robots[0].clone();
     let task = plan.cfg.env.task.clone();
     let seed = plan.cfg.seed;
+    let physics = plan.cfg.physics.params();
     let t0 = std::time::Instant::now();
     let (model, obs_norm, env_steps, record) = if start.spec.method == Method::ZeroShot {
         let (m, ck) = start.model(b)?;
@@ -484,6 +495,7 @@ fn run_on<B: Backend, F: EnvFactory>(
         &task,
         start.eval_episodes,
         seed ^ 0x6576_616c,
+        &physics,
     )?;
     let std = model.std() as f64;
     let mut policy = DevicePolicy::new(b, model);

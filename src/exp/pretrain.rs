@@ -76,6 +76,8 @@ pub struct PretrainOptions {
     pub resume: bool,
     /// Draw the progress bar (hidden anyway when stderr is not a terminal).
     pub progress: bool,
+    /// Changes to the config's `[physics]` (new runs only).
+    pub physics: crate::sim::physics_config::PhysicsArgs,
     /// Train a method's tensors over a frozen base instead of a fresh model
     /// (the paper's pretrained prefix tokens).
     pub base: Option<(PathBuf, crate::peft::Method, crate::peft::MethodOptions)>,
@@ -104,6 +106,9 @@ impl RunStart for FreshStart {
 }
 
 fn plan(o: &PretrainOptions, layout: &RunLayout) -> Result<Plan> {
+    if o.resume && !o.physics.is_empty() {
+        bail!("--physics/--physics-set with --resume: a resumed run keeps the physics it was trained with");
+    }
     if o.resume {
         return resume_plan(layout, |cfg| {
             if let Some(n) = o.iterations {
@@ -126,6 +131,7 @@ fn plan(o: &PretrainOptions, layout: &RunLayout) -> Result<Plan> {
     if let Some(k) = o.checkpoint_every {
         cfg.run.checkpoint_every = k;
     }
+    cfg.physics = o.physics.apply(&cfg.physics)?;
     cfg.validate()
         .with_context(|| format!("{} with the command-line overrides", cfg_path.display()))?;
     let mut robots = list_robots(std::slice::from_ref(robots_dir))?;

@@ -3,6 +3,7 @@ use super::eval::{eval, EvalOptions};
 use super::pretrain::{pretrain, PretrainOptions};
 use crate::device::DeviceArg;
 use crate::rl::physics_env::PhysicsFactory;
+use crate::sim::physics_config::PhysicsArgs;
 use anyhow::Result;
 use std::path::PathBuf;
 
@@ -39,6 +40,10 @@ pub struct PretrainArgs {
     pub method: Option<crate::peft::Method>,
     #[command(flatten)]
     pub options: crate::peft::MethodOptions,
+    /// Changes to the config's [physics] (a new run only: a resumed run
+    /// keeps its own).
+    #[command(flatten)]
+    pub physics: PhysicsArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -74,6 +79,9 @@ pub struct EvalArgs {
     /// scripts/replay_mujoco.py); with --json, the episodes' returns as JSON.
     #[arg(long)]
     pub trace: Option<PathBuf>,
+    /// The physics to evaluate in (default: the checkpoint's own).
+    #[command(flatten)]
+    pub physics: PhysicsArgs,
 }
 
 #[derive(clap::Args, Debug)]
@@ -173,6 +181,7 @@ pub fn run_pretrain(a: &PretrainArgs) -> Result<()> {
             checkpoint_every: a.checkpoint_every,
             resume: a.resume,
             progress: true,
+            physics: a.physics.clone(),
             base: match (&a.base, a.method) {
                 (Some(b), Some(m)) => Some((b.clone(), m, a.options.clone())),
                 _ => None,
@@ -198,6 +207,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             device: a.device,
             seed: a.seed,
             out: out.clone(),
+            physics: a.physics.clone(),
         })?;
         if a.json {
             let episodes: Vec<_> = eps
@@ -233,6 +243,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             seed: a.seed,
             adapter: a.adapter.clone(),
             sampled: a.sampled,
+            physics: a.physics.clone(),
         },
         &PhysicsFactory,
     )?;

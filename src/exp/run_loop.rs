@@ -20,7 +20,7 @@
 //! uninterrupted one from there on.
 
 use super::checkpoint::Checkpoint;
-use super::config::Config;
+use super::config::{Config, PhysicsConfig};
 use super::metrics::{MetricsLog, MetricsRow};
 use crate::device::Backend;
 use crate::model::ActorCritic;
@@ -28,6 +28,7 @@ use crate::rl::device_policy::DevicePolicy;
 use crate::rl::env_api::{ObsBatch, VecEnvApi};
 use crate::rl::ppo::{IterStats, Ppo, PpoState};
 use crate::rl::state_io;
+use crate::sim::physics_params::PhysicsParams;
 use crate::util::atomic::write_atomic;
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -41,8 +42,14 @@ pub const META_ITERATION: &str = "morphadapt.iteration";
 /// Builds the vectorised environment a run trains or evaluates on.
 pub trait EnvFactory {
     type Env: VecEnvApi;
-    fn make(&self, robots: &[PathBuf], task: &str, num_envs: usize, seed: u64)
-        -> Result<Self::Env>;
+    fn make(
+        &self,
+        robots: &[PathBuf],
+        task: &str,
+        num_envs: usize,
+        seed: u64,
+        physics: &PhysicsParams,
+    ) -> Result<Self::Env>;
 }
 
 /// Where a run keeps its files.
@@ -187,6 +194,10 @@ pub struct RunSummary {
 pub fn resume_plan(layout: &RunLayout, adjust: impl FnOnce(&mut Config)) -> Result<Plan> {
     let mut cfg = Config::load(&layout.config())
         .with_context(|| format!("--resume: {} is not a run directory", layout.root.display()))?;
+    // a config written before [physics] existed ran the fast profile
+    let cfg_text = std::fs::read_to_string(layout.config())
+        .with_context(|| format!("reading {}", layout.config().display()))?;
+    cfg.physics = PhysicsConfig::of_stored(&cfg_text, &layout.config().display().to_string())?;
     let robots: Vec<PathBuf> = serde_json::from_slice(
         &std::fs::read(layout.robots())
             .with_context(|| format!("reading {}", layout.robots().display()))?,
@@ -207,17 +218,38 @@ pub fn resume_plan(layout: &RunLayout, adjust: impl FnOnce(&mut Config)) -> Resu
     cfg.validate()
         .with_context(|| format!("{}", layout.config().display()))?;
     let from = layout.latest_checkpoint()?;
-    if from.is_none() {
+    let Some((ck_path, _)) = &from else {
         bail!(
             "--resume: {} has no checkpoint",
             layout.checkpoints().display()
         );
-    }
+    };
+    check_physics(&cfg.physics, &layout.config(), ck_path)?;
     Ok(Plan {
         cfg,
         robots,
         resume_from: from,
     })
+}
+
+/// Refuses to resume when the run's config states other physics than the
+/// checkpoint was trained with (an edited config.toml).
+fn check_physics(physics: &PhysicsConfig, config: &Path, checkpoint: &Path) -> Result<()> {
+    let ck = Checkpoint::load(checkpoint)?;
+    let Some(text) = ck.meta(META_CONFIG) else {
+        return Ok(());
+    };
+    let trained = PhysicsConfig::of_stored(text, &format!("{} metadata", ck.origin()))?;
+    if trained.params() != physics.params() {
+        bail!(
+            "--resume: {} states physics ({}) but {} was trained with ({}); a run keeps its physics",
+            config.display(),
+            physics.describe(),
+            checkpoint.display(),
+            trained.describe()
+        );
+    }
+    Ok(())
 }
 
 /// `run` on the backend `device` resolves to.
@@ -328,10 +360,12 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
     progress: bool,
 ) -> Result<(RunSummary, ActorCritic<B>)> {
     let Plan {
-        cfg,
+        mut cfg,
         robots,
         resume_from,
     } = p;
+    // the run states its physics in full, whatever the profiles become
+    cfg.physics = cfg.physics.explicit();
     let iterations = cfg.iterations();
     let start_iter = resume_from.as_ref().map_or(0, |(_, i)| *i);
     let mut env = factory.make(
@@ -339,6 +373,7 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
         &cfg.env.task,
         cfg.ppo.num_envs,
         env_seed(cfg.seed, start_iter),
+        &cfg.physics.params(),
     )?;
     let probe = env.observe();
     let hfield_dim = probe.hfield.len() / probe.n.max(1);

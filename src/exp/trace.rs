@@ -7,6 +7,8 @@ use super::eval::{load_eval_setup, resolve_checkpoint, EvalSetup};
 use crate::device::{Backend, DeviceArg};
 use crate::rl::device_policy::DevicePolicy;
 use crate::rl::env_api::{ObsBatch, PolicyApi};
+use crate::sim::physics_config::PhysicsArgs;
+use crate::sim::physics_params::PhysicsParams;
 use crate::sim::task::TaskKind;
 use crate::sim::vec_env::VecEnv;
 use anyhow::{Context, Result};
@@ -48,6 +50,8 @@ pub struct EpisodeTrace {
     pub ret: f64,
     pub len: usize,
     pub terminated: bool,
+    /// The physics the episode ran in.
+    pub physics: PhysicsParams,
 }
 
 pub struct TraceOptions {
@@ -57,6 +61,8 @@ pub struct TraceOptions {
     pub device: DeviceArg,
     pub seed: u64,
     pub out: PathBuf,
+    /// Changes to the checkpoint's own physics.
+    pub physics: PhysicsArgs,
 }
 
 /// Records one episode per robot and writes them (a JSON list) to `o.out`.
@@ -79,15 +85,18 @@ fn trace_on<B: Backend>(b: &B, path: &Path, o: &TraceOptions) -> Result<Vec<Epis
         robots,
         task,
         obs_norm,
+        physics,
     } = load_eval_setup(b, path, None, &o.robots, o.task.as_deref())?;
+    let physics = o.physics.apply(&physics)?.params();
     let mut policy = DevicePolicy::new(b, model);
     let mut out = Vec::new();
     for (k, file) in robots.iter().enumerate() {
-        let mut env = VecEnv::new(
+        let mut env = VecEnv::with_params(
             std::slice::from_ref(file),
             TaskKind::parse(&task)?,
             1,
             o.seed.wrapping_add(k as u64),
+            physics,
         )?;
         out.push(record_episode(
             &mut env,
@@ -136,6 +145,7 @@ pub fn record_episode<P: PolicyApi>(
         ret: 0.0,
         len: 0,
         terminated: false,
+        physics: env.params(),
     };
     // the time limit ends every episode; this only guards a broken env
     for _ in 0..100_000 {

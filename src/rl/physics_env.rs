@@ -4,6 +4,7 @@
 
 use super::env_api::{Episode, ObsBatch, StepOut, VecEnvApi};
 use crate::exp::pretrain::EnvFactory;
+use crate::sim::physics_params::PhysicsParams;
 use crate::sim::task::TaskKind;
 use crate::sim::vec_env::VecEnv;
 use anyhow::Result;
@@ -90,9 +91,10 @@ impl EnvFactory for PhysicsFactory {
         task: &str,
         num_envs: usize,
         seed: u64,
+        physics: &PhysicsParams,
     ) -> Result<PhysicsEnv> {
         Ok(PhysicsEnv {
-            inner: VecEnv::new(robots, TaskKind::parse(task)?, num_envs, seed)?,
+            inner: VecEnv::with_params(robots, TaskKind::parse(task)?, num_envs, seed, *physics)?,
         })
     }
 }

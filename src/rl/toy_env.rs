@@ -237,6 +237,7 @@ impl crate::exp::pretrain::EnvFactory for ToyFactory {
         _task: &str,
         num_envs: usize,
         seed: u64,
+        _physics: &crate::sim::physics_params::PhysicsParams,
     ) -> Result<ToyEnv> {
         Ok(ToyEnv::new(
             robots.len(),

@@ -7,6 +7,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use super::physics::PhysicsParams;
+use super::physics_config::PhysicsArgs;
 use super::rollout::{rollout, ActionKind, RolloutSpec};
 use super::task::TaskKind;
 use super::vec_env::{list_robot_files, Robot, VecEnv};
@@ -28,18 +29,8 @@ pub enum EnvCmd {
         /// Keep stepping after a termination (no reset), for drop tests.
         #[arg(long)]
         no_terminate: bool,
-        /// rapier steps per control step (solver study).
-        #[arg(long)]
-        substeps: Option<usize>,
-        /// rapier solver iterations per step (solver study).
-        #[arg(long)]
-        iters: Option<usize>,
-        /// Speculative joint limits in the actuators on/off (solver study).
-        #[arg(long)]
-        speculative_limits: Option<bool>,
-        /// No robot–robot contacts (solver study).
-        #[arg(long)]
-        no_self_contacts: bool,
+        #[command(flatten)]
+        physics: PhysicsArgs,
         /// Half-width of the uniform reset noise (default: the task's 5e-3).
         #[arg(long)]
         reset_noise: Option<f32>,
@@ -66,16 +57,8 @@ pub struct BenchEnvArgs {
     /// Control steps per environment.
     #[arg(long, default_value_t = 200)]
     pub steps: usize,
-    #[arg(long)]
-    pub substeps: Option<usize>,
-    #[arg(long)]
-    pub iters: Option<usize>,
-    /// Speculative joint limits in the actuators on/off (solver study).
-    #[arg(long)]
-    pub speculative_limits: Option<bool>,
-    /// No robot–robot contacts (solver study).
-    #[arg(long)]
-    pub no_self_contacts: bool,
+    #[command(flatten)]
+    pub physics: PhysicsArgs,
     /// Instead of timing: hold every action at +1, then at −1, for
     /// `--steps` control steps and report how far joints pass their limits
     /// (fraction of the range; solver study).
@@ -83,21 +66,6 @@ pub struct BenchEnvArgs {
     pub overshoot: bool,
     #[arg(long)]
     pub json: bool,
-}
-
-fn params(
-    substeps: Option<usize>,
-    iters: Option<usize>,
-    spec: Option<bool>,
-    no_self: bool,
-) -> PhysicsParams {
-    let d = PhysicsParams::default();
-    PhysicsParams {
-        substeps: substeps.unwrap_or(d.substeps).max(1),
-        solver_iterations: iters.unwrap_or(d.solver_iterations).max(1),
-        speculative_limits: spec.unwrap_or(d.speculative_limits),
-        self_contacts: !no_self,
-    }
 }
 
 pub fn run_env(cmd: EnvCmd) -> Result<()> {
@@ -109,16 +77,14 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
             seed,
             actions,
             no_terminate,
-            substeps,
-            iters,
-            speculative_limits,
-            no_self_contacts,
+            physics,
             reset_noise,
             json,
         } => {
             // The full load (MuJoCo-style compile + rapier) so a non-UNIMAL
             // file is refused here exactly as in training.
             let loaded = Robot::load(&robot)?;
+            let params = physics.resolve()?;
             if let Some(c) = reset_noise {
                 if !(c >= 0.0 && c.is_finite()) {
                     bail!("--reset-noise must be finite and ≥ 0");
@@ -133,7 +99,7 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
                     actions,
                     no_terminate,
                     reset_noise,
-                    params: params(substeps, iters, speculative_limits, no_self_contacts),
+                    params,
                 },
             );
             let p = r.torso_final;
@@ -142,6 +108,12 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
                 "return": r.ret,
                 "terminated_at": r.terminated_at,
                 "torso_final": p,
+                "qpos_final": r.qpos_final,
+                "params": params,
+                // diag(M⁻¹) of each actuated DoF at the rest pose, armature
+                // included (actuator order): the multibody's inertia as
+                // rapier sees it, for comparison with MuJoCo's
+                "inv_inertia": loaded.template.actuators.iter().map(|a| a.inv_inertia).collect::<Vec<_>>(),
             });
             if json {
                 println!("{out}");
@@ -175,12 +147,7 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
         .build()
         .context("building the rayon pool")?;
     let num_envs = (files.len() * a.envs_per_robot).max(a.threads);
-    let p = params(
-        a.substeps,
-        a.iters,
-        a.speculative_limits,
-        a.no_self_contacts,
-    );
+    let p = a.physics.resolve()?;
     if a.overshoot {
         return pool.install(|| run_overshoot(a, &files, p));
     }
@@ -228,7 +195,7 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
                 // env steps per CPU-second: robust to other load on the machine
                 "per_cpu_s": cpu_s.map(|c| total as f64 / c),
                 "unstable_episodes": unstable,
-                "params": {"substeps": p.substeps, "solver_iterations": p.solver_iterations, "speculative_limits": p.speculative_limits, "self_contacts": p.self_contacts},
+                "params": p,
             })
         );
     } else {
@@ -286,7 +253,7 @@ fn run_overshoot(a: &BenchEnvArgs, files: &[PathBuf], p: PhysicsParams) -> Resul
             "robots_over_5pct": over(0.05),
             "robots_over_10pct": over(0.10),
             "per_robot": per_robot,
-            "params": {"substeps": p.substeps, "solver_iterations": p.solver_iterations, "speculative_limits": p.speculative_limits, "self_contacts": p.self_contacts},
+            "params": p,
         })
     );
     Ok(())

@@ -9,6 +9,8 @@ pub mod morph_cli;
 pub mod morphology;
 pub mod observation;
 pub mod physics;
+pub mod physics_config;
+pub mod physics_params;
 pub mod rollout;
 pub mod task;
 pub mod terrain;

@@ -9,11 +9,13 @@
 //! impulse-joint path was not used: the loader drops armature and per-DoF
 //! damping there, and two-hinge limbs chain through massless intermediate
 //! bodies, which an impulse solver cannot carry (not measured).
-//! Solver iterations / substeps were measured (`PhysicsParams::default`).
-//! Joint limits are rapier's multibody limits plus a speculative limit in
-//! the actuator torque (`Sim::limit_torque`: rapier's only engage once a
-//! joint is past them); MuJoCo's are soft (solimplimit "0 0.99 0.01"), and
-//! both overshoot briefly under full gear, by similar amounts.
+//! Substeps, solver iterations, contact softness, joint limits and the
+//! friction rule come from `PhysicsParams` (profiles and the measurements
+//! behind them: `physics_params`, docs/FIDELITY.md). Joint limits are
+//! rapier's multibody limits, rigid (with or without a speculative cut in
+//! the actuator torque, `Sim::limit_torque`: rapier's engage only once a
+//! joint is past them) or soft, a spring–damper as MuJoCo's solreflimit /
+//! solimplimit "0 0.99 0.01".
 //! Self contacts as Metamorph runs MuJoCo: the files disable filterparent,
 //! but Metamorph's loader turns it back on (`modify_xml_attributes` in
 //! metamorph/envs/modules/agent.py, `cfg.XML.FILTER_PARENT = "enable"`), so
@@ -31,58 +33,7 @@ use rapier3d_mjcf::{MjcfContactHooks, MjcfLoaderOptions, MjcfMultibodyOptions, M
 /// Seconds per control step (policy action), as in Metamorph.
 pub const CONTROL_DT: f32 = 0.02;
 
-/// Solver settings per control step.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct PhysicsParams {
-    /// rapier steps per control step (collision detection runs once per step).
-    pub substeps: usize,
-    /// rapier's `num_solver_iterations` (its internal substeps) per step.
-    pub solver_iterations: usize,
-    /// Speculative joint limits in the actuators (`Sim::step`): a torque
-    /// that would carry a joint past a limit within this step is cut to
-    /// what lands it on the limit.
-    pub speculative_limits: bool,
-    /// Collide robot bodies with each other (parent–child pairs never:
-    /// Metamorph filters them). Off is a solver study only.
-    pub self_contacts: bool,
-}
-
-impl Default for PhysicsParams {
-    /// Measured on the 100 training robots (zero-action drop after 200
-    /// control steps vs MuJoCo from the rest pose; random actions; full
-    /// torque ±1 held for 50 steps, overshoot = how far a joint passes its
-    /// range, as a fraction of it, `bench env --overshoot`; MuJoCo by
-    /// `scripts/bench_mujoco.py --overshoot`):
-    ///
-    /// | solver | drops ≤ 0.1 m (20 / 100) | overshoot median / max robot | speed vs MuJoCo (release, 1 thread) |
-    /// |---|---|---|---|
-    /// | MuJoCo 0.005 × 4 (soft limits) | — | 12.7 % / 41 % | 1 |
-    /// | 1 iteration | 17 / 89 | 40 % / 70 % | ~1.5× |
-    /// | 1 iteration + speculative limits (default) | 17 / 89 | 8.8 % / 42 % | ~1.4× |
-    /// | 2 iterations | 20 / 96 | 15 % / 30 % | ~0.75× |
-    /// | 4 iterations | — | 6 % / 11 % | ~0.4× |
-    ///
-    /// (Those rows were measured with parent–child contacts on. With
-    /// Metamorph's filterparent in both simulators, the default: drops
-    /// 18/20 and 95/100, overshoot 7.9 % / 25 % against MuJoCo's 16.2 % /
-    /// 24 %, speed ~1× MuJoCo, which got twice as fast too.)
-    ///
-    /// One rapier step of 0.02 s is stable (0 unstable episodes over the
-    /// 100 robots × 1000 random steps). Each solver iteration rebuilds and
-    /// factors every multibody's dense mass matrix (~60 % of a step), so
-    /// iterations cost almost linearly; speculative limits (`Sim::step`)
-    /// bring one iteration's overshoot to MuJoCo's for free. Using 2
-    /// iterations only on steps that near a limit was no cheaper: under
-    /// random actions nearly every step does.
-    fn default() -> Self {
-        Self {
-            substeps: 1,
-            solver_iterations: 1,
-            speculative_limits: true,
-            self_contacts: true,
-        }
-    }
-}
+pub use super::physics_params::{FrictionCombine, JointLimits, PhysicsParams, Profile};
 
 /// One actuated hinge: where its torque goes and how its angle is read.
 #[derive(Clone, Debug)]
@@ -380,6 +331,61 @@ impl PhysicsHooks for RobotHooks<'_> {
     }
 }
 
+/// rapier's integration parameters for `p`: the step length, solver
+/// iterations, contact softness and tolerances.
+fn integration_parameters(p: &PhysicsParams) -> IntegrationParameters {
+    let mut ip = IntegrationParameters::default();
+    ip.dt = CONTROL_DT / p.substeps as f32;
+    ip.num_solver_iterations = p.solver_iterations;
+    // robot–ground contacts at the given frequency, robot–robot at half of
+    // it, as rapier's own defaults (60 / 30 Hz)
+    let (hz, zeta) = (p.contact_frequency as f32, p.contact_damping_ratio as f32);
+    ip.static_contact_softness = SpringCoefficients::new(hz, zeta);
+    ip.contact_softness = SpringCoefficients::new(0.5 * hz, zeta);
+    // lengths are in metres (length_unit 1). rapier's allowed linear error
+    // is left alone: in 0.36 only CCD (off here) reads it, so it changes
+    // nothing (measured: drops and overshoot bit-identical at 0.001 m)
+    ip.normalized_prediction_distance = p.prediction_distance as f32;
+    ip
+}
+
+fn combine_rule(f: FrictionCombine) -> CoefficientCombineRule {
+    match f {
+        FrictionCombine::Average => CoefficientCombineRule::Average,
+        FrictionCombine::Max => CoefficientCombineRule::Max,
+    }
+}
+
+/// What `p` sets on the robot itself: every collider's friction rule, and
+/// the softness of every joint limit (rigid unless the limits are soft).
+fn apply_to_world(w: &mut World, p: &PhysicsParams) {
+    let rule = combine_rule(p.friction_combine);
+    for (_, c) in w.colliders.iter_mut() {
+        c.set_friction_combine_rule(rule);
+    }
+    let softness = match p.joint_limits {
+        JointLimits::Soft => {
+            SpringCoefficients::new(p.limit_frequency as f32, p.limit_damping_ratio as f32)
+        }
+        JointLimits::Hard | JointLimits::Speculative => SpringCoefficients::joint_defaults(),
+    };
+    let mut multibodies: Vec<MultibodyIndex> = w
+        .bodies
+        .iter()
+        .filter_map(|(h, _)| w.multibody_joints.rigid_body_link(h).map(|l| l.multibody))
+        .collect();
+    multibodies.dedup();
+    for m in multibodies {
+        if let Some(mb) = w.multibody_joints.get_multibody_mut(m) {
+            for i in 0..mb.num_links() {
+                if let Some(l) = mb.link_mut(i) {
+                    l.joint.data.softness = softness;
+                }
+            }
+        }
+    }
+}
+
 /// A stepping rapier world for one environment.
 pub struct Sim {
     pub world: World,
@@ -387,9 +393,7 @@ pub struct Sim {
     ccd: CCDSolver,
     soft: SoftBodySet,
     params: IntegrationParameters,
-    speculative_limits: bool,
-    substeps: usize,
-    self_contacts: bool,
+    physics: PhysicsParams,
     gravity: Vector,
     /// Static colliders the task added (ground, terrain, walls, boxes).
     pub statics: Vec<ColliderHandle>,
@@ -400,19 +404,15 @@ impl Sim {
     /// A fresh copy of the robot at rest, with no ground yet.
     pub fn new(template: &RobotTemplate, p: PhysicsParams) -> Self {
         let mut world = template.world.clone();
+        apply_to_world(&mut world, &p);
         let static_body = world.bodies.insert(RigidBodyBuilder::fixed().build());
-        let mut params = IntegrationParameters::default();
-        params.dt = CONTROL_DT / p.substeps as f32;
-        params.num_solver_iterations = p.solver_iterations;
         Self {
             world,
             pipeline: PhysicsPipeline::new(),
             ccd: CCDSolver::new(),
             soft: SoftBodySet::new(),
-            params,
-            speculative_limits: p.speculative_limits,
-            substeps: p.substeps,
-            self_contacts: p.self_contacts,
+            params: integration_parameters(&p),
+            physics: p,
             gravity: template.gravity,
             statics: Vec::new(),
             static_body,
@@ -420,7 +420,8 @@ impl Sim {
     }
 
     /// Add a static collider (attached to the world's fixed body).
-    pub fn add_static(&mut self, c: Collider) -> ColliderHandle {
+    pub fn add_static(&mut self, mut c: Collider) -> ColliderHandle {
+        c.set_friction_combine_rule(combine_rule(self.physics.friction_combine));
         let h =
             self.world
                 .colliders
@@ -454,7 +455,7 @@ impl Sim {
             w.bodies[a.parent].reset_torques(false);
         }
         for (a, &t) in template.actuators.iter().zip(torques) {
-            let t = if self.speculative_limits {
+            let t = if self.physics.joint_limits == JointLimits::Speculative {
                 self.limit_torque(a, t)
             } else {
                 t
@@ -465,7 +466,7 @@ impl Sim {
             w.bodies[a.parent].add_torque(-axis * t, false);
         }
         let w = &mut self.world;
-        for _ in 0..self.substeps {
+        for _ in 0..self.physics.substeps {
             self.pipeline.step(
                 self.gravity,
                 &self.params,
@@ -481,11 +482,16 @@ impl Sim {
                 &RobotHooks {
                     mjcf: &template.hooks,
                     parent_child: &template.parent_child,
-                    self_contacts: self.self_contacts,
+                    self_contacts: self.physics.self_contacts,
                 },
                 &(),
             );
         }
+    }
+
+    /// The settings this Sim steps with.
+    pub fn physics(&self) -> &PhysicsParams {
+        &self.physics
     }
 
     /// The actuator torque with a speculative limit folded in. rapier's
@@ -796,16 +802,15 @@ mod tests {
 
     /// (largest overshoot past the upper limit as a fraction of the range,
     /// largest angle reached) under full torque for 25 steps.
-    fn full_torque(speculative_limits: bool) -> (f32, f32) {
+    fn full_torque(joint_limits: JointLimits) -> (f32, f32) {
         let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
         let a = &t.actuators[0];
         let [lo, hi] = a.limits.expect("the hinge is limited");
         assert!((hi - 30f32.to_radians()).abs() < 1e-4 && (lo + hi).abs() < 1e-4);
         assert!(a.inv_inertia > 0.0);
         let p = PhysicsParams {
-            solver_iterations: 1,
-            speculative_limits,
-            ..PhysicsParams::default()
+            joint_limits,
+            ..PhysicsParams::fast()
         };
         let mut sim = Sim::new(&t, p);
         let mut max_q = f32::MIN;
@@ -819,8 +824,8 @@ mod tests {
 
     #[test]
     fn speculative_limits_cut_the_overshoot_of_one_step_and_still_reach_the_limit() {
-        let (plain, _) = full_torque(false);
-        let (spec, reached) = full_torque(true);
+        let (plain, _) = full_torque(JointLimits::Hard);
+        let (spec, reached) = full_torque(JointLimits::Speculative);
         let hi = 30f32.to_radians();
         // Without them the whole step's travel is overshoot.
         assert!(plain > 0.1, "plain overshoot {plain}");
@@ -832,7 +837,7 @@ mod tests {
     #[test]
     fn speculative_limits_leave_torques_away_from_limits_alone() {
         let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
-        let sim = Sim::new(&t, PhysicsParams::default());
+        let sim = Sim::new(&t, PhysicsParams::fast());
         let a = &t.actuators[0];
         // At rest (q = 0, v = 0) a small torque cannot reach ±30° in a step.
         let small = 0.01 * a.gear;

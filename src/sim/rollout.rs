@@ -47,6 +47,8 @@ pub struct RolloutResult {
     /// The first step whose state met the task's termination test.
     pub terminated_at: Option<usize>,
     pub torso_final: [f32; 3],
+    /// Hinge angles at the end (rad, actuator order).
+    pub qpos_final: Vec<f32>,
 }
 
 pub fn rollout(t: &RobotTemplate, s: &RolloutSpec) -> RolloutResult {
@@ -88,5 +90,10 @@ pub fn rollout(t: &RobotTemplate, s: &RolloutSpec) -> RolloutResult {
         ret,
         terminated_at,
         torso_final: [p.x, p.y, p.z],
+        qpos_final: t
+            .actuators
+            .iter()
+            .map(|a| env.sim.joint_state(a).0)
+            .collect(),
     }
 }

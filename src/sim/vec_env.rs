@@ -642,8 +642,10 @@ impl VecEnv {
 
 /// Version of the bytes `VecEnv::snapshot` writes. 3: parent–child
 /// contacts filtered and Metamorph's fall height, so a state saved under
-/// the older physics must not be resumed as if it were this one.
-pub const SNAPSHOT_FORMAT: u32 = 3;
+/// the older physics must not be resumed as if it were this one. 4: every
+/// physics setting (`PhysicsParams`) instead of four of them; format 3 is
+/// still read (its four settings are the `fast` profile's or not).
+pub const SNAPSHOT_FORMAT: u32 = 4;
 
 /// A ChaCha8 stream exactly: seed, stream and position.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -699,8 +701,8 @@ struct SlotState {
 struct VecEnvState {
     format: u32,
     task: String,
-    /// substeps, solver iterations, self contacts (must match on restore).
-    params: (usize, usize, bool, bool),
+    /// The physics (must match on restore).
+    params: PhysicsParams,
     robot_names: Vec<String>,
     weights: Vec<f64>,
     unstable_episodes: u64,
@@ -711,6 +713,55 @@ struct VecEnvState {
     obs_mask: Vec<f32>,
     act_mask: Vec<f32>,
     hfield: Vec<f32>,
+}
+
+/// Format 3's layout: the same but for four physics settings (substeps,
+/// solver iterations, speculative limits, self contacts).
+#[derive(serde::Deserialize)]
+struct VecEnvStateV3 {
+    format: u32,
+    task: String,
+    params: (usize, usize, bool, bool),
+    robot_names: Vec<String>,
+    weights: Vec<f64>,
+    unstable_episodes: u64,
+    slots: Vec<SlotState>,
+    obs: Vec<f32>,
+    obs_mask: Vec<f32>,
+    act_mask: Vec<f32>,
+    hfield: Vec<f32>,
+}
+
+impl VecEnvStateV3 {
+    /// Format 3 was written by the physics that is now the `fast`
+    /// profile, with at most these four settings changed.
+    fn upgrade(self) -> VecEnvState {
+        let (substeps, solver_iterations, speculative, self_contacts) = self.params;
+        let params = PhysicsParams {
+            substeps,
+            solver_iterations,
+            joint_limits: if speculative {
+                super::physics::JointLimits::Speculative
+            } else {
+                super::physics::JointLimits::Hard
+            },
+            self_contacts,
+            ..PhysicsParams::fast()
+        };
+        VecEnvState {
+            format: self.format,
+            task: self.task,
+            params,
+            robot_names: self.robot_names,
+            weights: self.weights,
+            unstable_episodes: self.unstable_episodes,
+            slots: self.slots,
+            obs: self.obs,
+            obs_mask: self.obs_mask,
+            act_mask: self.act_mask,
+            hfield: self.hfield,
+        }
+    }
 }
 
 fn same_bits(a: &[f32], b: &[f32]) -> bool {
@@ -749,16 +800,10 @@ impl VecEnv {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
-        let p = self.params;
         bincode::serialize(&VecEnvState {
             format: SNAPSHOT_FORMAT,
             task: format!("{:?}", self.task),
-            params: (
-                p.substeps,
-                p.solver_iterations,
-                p.speculative_limits,
-                p.self_contacts,
-            ),
+            params: self.params,
             robot_names: self.robot_names(),
             weights: self.weights.clone(),
             unstable_episodes: self.unstable_episodes,
@@ -775,31 +820,29 @@ impl VecEnv {
     /// the same robots (by name, in order), task, physics parameters and
     /// env count; anything else is an error saying which differs.
     pub fn restore(&mut self, bytes: &[u8]) -> Result<()> {
-        let s: VecEnvState =
+        // the format comes first in every layout
+        let format: u32 =
             bincode::deserialize(bytes).context("saved environment state is malformed")?;
-        if s.format != SNAPSHOT_FORMAT {
-            bail!(
-                "saved environment state has format {}, this build reads {SNAPSHOT_FORMAT}",
-                s.format
-            );
-        }
+        let s: VecEnvState = match format {
+            SNAPSHOT_FORMAT => {
+                bincode::deserialize(bytes).context("saved environment state is malformed")?
+            }
+            3 => bincode::deserialize::<VecEnvStateV3>(bytes)
+                .context("saved environment state (format 3) is malformed")?
+                .upgrade(),
+            f => bail!(
+                "saved environment state has format {f}, this build reads 3 and {SNAPSHOT_FORMAT}"
+            ),
+        };
         let task = format!("{:?}", self.task);
         if s.task != task {
             bail!("saved environments ran task {}, these run {task}", s.task);
         }
-        let p = self.params;
-        if s.params
-            != (
-                p.substeps,
-                p.solver_iterations,
-                p.speculative_limits,
-                p.self_contacts,
-            )
-        {
+        if s.params != self.params {
             bail!(
-                "saved environments used physics (substeps, solver iterations, speculative limits, self contacts) {:?}, these use {:?}",
+                "saved environments used physics {:?}, these use {:?}",
                 s.params,
-                (p.substeps, p.solver_iterations, p.speculative_limits, p.self_contacts)
+                self.params
             );
         }
         if s.robot_names != self.robot_names() {

@@ -1,0 +1,160 @@
+//! The physics settings of a simulation: how a 0.02 s control step is
+//! integrated and how contacts and joint limits behave. Two named profiles
+//! (`Profile`); a run's `[physics]` section (`physics_config`) picks one and
+//! overrides single factors. How each factor was measured against MuJoCo:
+//! docs/FIDELITY.md, "Physics settings".
+
+use serde::{Deserialize, Serialize};
+
+/// How a hinge's range is enforced.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum JointLimits {
+    /// rapier's rigid multibody limit: it engages only once a joint is
+    /// past its range, so a whole step's travel can overshoot.
+    Hard,
+    /// `Hard` plus a torque cut in the actuators (`Sim::limit_torque`): a
+    /// torque that would carry the joint past a limit within this control
+    /// step is cut to the one that lands it there.
+    Speculative,
+    /// A spring–damper past the range, as MuJoCo's soft limits: rapier's
+    /// limit constraint with `limit_frequency` / `limit_damping_ratio`.
+    Soft,
+}
+
+/// How the friction of two touching geoms combines.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FrictionCombine {
+    /// rapier's default: the mean of the two.
+    Average,
+    /// MuJoCo's (geoms of equal priority): the larger of the two.
+    Max,
+}
+
+/// Solver settings per control step.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PhysicsParams {
+    /// rapier steps per control step (collision detection runs once per step).
+    pub substeps: usize,
+    /// rapier's `num_solver_iterations` (its internal substeps) per step.
+    pub solver_iterations: usize,
+    pub joint_limits: JointLimits,
+    // Real-valued settings are f64 so that a config states them as written
+    // (0.005, not 0.004999999888); rapier takes them as f32.
+    /// Soft limits only: natural frequency (Hz) and damping ratio of the
+    /// limit spring. MuJoCo's solreflimit (timeconst 0.02 s, dampratio 1)
+    /// with solimplimit's dmax 0.99 is a mass-normalised spring of
+    /// ω = 1 / (dmax · timeconst · dampratio) = 50.5 rad/s (8.04 Hz), ζ = 1.
+    pub limit_frequency: f64,
+    pub limit_damping_ratio: f64,
+    /// Robot–ground contacts' natural frequency (Hz; rapier's static contact
+    /// softness); robot–robot contacts take half of it, as rapier's defaults
+    /// (60 and 30 Hz) do. MuJoCo's default solref 0.02 / 1 with solimp's
+    /// dmax 0.95 is 8.38 Hz, ζ = 1.
+    pub contact_frequency: f64,
+    pub contact_damping_ratio: f64,
+    /// Distance (m) at which rapier creates speculative contacts.
+    pub prediction_distance: f64,
+    pub friction_combine: FrictionCombine,
+    /// Collide robot bodies with each other (parent–child pairs never:
+    /// Metamorph filters them). Off is a solver study only.
+    pub self_contacts: bool,
+}
+
+/// The named settings a `[physics]` section starts from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum Profile {
+    /// The setting that keeps the most of a trained policy's return in
+    /// MuJoCo (docs/FIDELITY.md).
+    #[default]
+    Default,
+    /// One rapier step per control step, one solver iteration, speculative
+    /// limits, rapier's contact defaults: the physics of every run before
+    /// the profiles existed, about as fast as MuJoCo.
+    Fast,
+}
+
+impl Profile {
+    pub const NAMES: [&'static str; 2] = ["default", "fast"];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Profile::Default => "default",
+            Profile::Fast => "fast",
+        }
+    }
+
+    pub fn params(self) -> PhysicsParams {
+        match self {
+            Profile::Fast => PhysicsParams::fast(),
+            Profile::Default => PhysicsParams::fast(),
+        }
+    }
+}
+
+impl PhysicsParams {
+    /// The `fast` profile. Measured on the 100 training robots (zero-action
+    /// drop after 200 control steps vs MuJoCo from the rest pose; full
+    /// torque ±1 held for 50 steps, overshoot = how far a joint passes its
+    /// range, as a fraction of it, `bench env --overshoot`), with
+    /// parent–child contacts on in both simulators:
+    ///
+    /// | solver | drops ≤ 0.1 m (20 / 100) | overshoot median / max robot | speed vs MuJoCo (1 thread) |
+    /// |---|---|---|---|
+    /// | MuJoCo 0.005 × 4 (soft limits) | — | 12.7 % / 41 % | 1 |
+    /// | 1 iteration, hard limits | 17 / 89 | 40 % / 70 % | ~1.5× |
+    /// | 1 iteration, speculative limits (`fast`) | 17 / 89 | 8.8 % / 42 % | ~1.4× |
+    /// | 2 iterations, hard limits | 20 / 96 | 15 % / 30 % | ~0.75× |
+    /// | 4 iterations, hard limits | — | 6 % / 11 % | ~0.4× |
+    ///
+    /// With Metamorph's filterparent in both simulators, `fast`: drops 18/20
+    /// and 95/100, overshoot 7.9 % / 25 % against MuJoCo's 16.2 % / 24 %.
+    /// One rapier step of 0.02 s is stable (0 unstable episodes over the
+    /// 100 robots × 1000 random steps). Each solver iteration rebuilds and
+    /// factors every multibody's dense mass matrix (~60 % of a step), so
+    /// iterations cost almost linearly; using 2 iterations only on steps
+    /// that near a limit was no cheaper: under random actions nearly every
+    /// step does.
+    pub fn fast() -> Self {
+        Self {
+            substeps: 1,
+            solver_iterations: 1,
+            joint_limits: JointLimits::Speculative,
+            limit_frequency: MUJOCO_LIMIT_HZ,
+            limit_damping_ratio: 1.0,
+            contact_frequency: 60.0,
+            contact_damping_ratio: 10.0,
+            prediction_distance: 0.02,
+            friction_combine: FrictionCombine::Average,
+            self_contacts: true,
+        }
+    }
+}
+
+/// MuJoCo's solreflimit 0.02 / 1 with solimplimit's dmax 0.99 as a
+/// natural frequency: 1 / (2π · 0.99 · 0.02) Hz.
+pub const MUJOCO_LIMIT_HZ: f64 = 8.038_5;
+/// MuJoCo's default contact solref 0.02 / 1 with solimp's dmax 0.95:
+/// 1 / (2π · 0.95 · 0.02) Hz.
+pub const MUJOCO_CONTACT_HZ: f64 = 8.376_6;
+
+impl Default for PhysicsParams {
+    /// The `default` profile.
+    fn default() -> Self {
+        Profile::Default.params()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn mujoco_frequencies_follow_from_solref_and_solimp() {
+        let hz = |dmax: f64, tc: f64| 1.0 / (2.0 * std::f64::consts::PI * dmax * tc);
+        assert!((hz(0.99, 0.02) - MUJOCO_LIMIT_HZ).abs() < 1e-3);
+        assert!((hz(0.95, 0.02) - MUJOCO_CONTACT_HZ).abs() < 1e-3);
+    }
+}

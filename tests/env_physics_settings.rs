@@ -1,0 +1,289 @@
+//! Every physics setting of a `[physics]` section changes the simulation
+//! the way it says: substeps and solver iterations change a trajectory,
+//! soft limits let a joint pass its range further than the speculative cut
+//! (and less the stiffer they are), contact softness changes how deep a
+//! body rests on the ground, the prediction distance changes a trajectory,
+//! and MuJoCo's max friction rule how far a box slides. Each comparison also runs the base setting twice, so a
+//! difference is the setting's and not noise.
+
+use morphadapt::sim::generate;
+use morphadapt::sim::physics::{FrictionCombine, JointLimits, PhysicsParams, RobotTemplate, Sim};
+use morphadapt::sim::task::{Env, TaskKind};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+/// Torso positions over `steps` control steps of the flat task under
+/// seeded random actions.
+fn trajectory(t: &RobotTemplate, p: PhysicsParams, steps: usize) -> Vec<[f32; 3]> {
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let mut env = Env::new(t, TaskKind::Flat, p, &mut rng);
+    let mut act_rng = ChaCha8Rng::seed_from_u64(4);
+    let mut out = Vec::new();
+    for _ in 0..steps {
+        let a: Vec<f32> = (0..t.actuators.len())
+            .map(|_| rand::Rng::gen_range(&mut act_rng, -1.0..=1.0))
+            .collect();
+        env.step(t, &a);
+        let x = env.torso_pos(t);
+        out.push([x.x, x.y, x.z]);
+    }
+    out
+}
+
+fn max_diff(a: &[[f32; 3]], b: &[[f32; 3]]) -> f32 {
+    a.iter()
+        .zip(b)
+        .flat_map(|(x, y)| (0..3).map(move |k| (x[k] - y[k]).abs()))
+        .fold(0.0, f32::max)
+}
+
+fn generated_robot() -> RobotTemplate {
+    let robots = generate::random_robots(1, 11).unwrap();
+    let d = std::env::temp_dir().join(format!("morphadapt-physset-{}", std::process::id()));
+    let files = generate::write_all(&robots, &d).unwrap();
+    RobotTemplate::load(&files[0]).unwrap()
+}
+
+#[test]
+fn every_solver_and_contact_setting_changes_a_trajectory() {
+    let t = generated_robot();
+    let base = PhysicsParams::fast();
+    let steps = 60;
+    let a = trajectory(&t, base, steps);
+    assert_eq!(
+        max_diff(&a, &trajectory(&t, base, steps)),
+        0.0,
+        "not deterministic"
+    );
+    let variants: [(&str, PhysicsParams); 8] = [
+        (
+            "substeps",
+            PhysicsParams {
+                substeps: 2,
+                ..base
+            },
+        ),
+        (
+            "solver_iterations",
+            PhysicsParams {
+                solver_iterations: 2,
+                ..base
+            },
+        ),
+        (
+            "joint_limits hard",
+            PhysicsParams {
+                joint_limits: JointLimits::Hard,
+                ..base
+            },
+        ),
+        (
+            "joint_limits soft",
+            PhysicsParams {
+                joint_limits: JointLimits::Soft,
+                ..base
+            },
+        ),
+        (
+            "contact_frequency",
+            PhysicsParams {
+                contact_frequency: 8.0,
+                ..base
+            },
+        ),
+        (
+            "contact_damping_ratio",
+            PhysicsParams {
+                contact_damping_ratio: 1.0,
+                ..base
+            },
+        ),
+        (
+            "prediction_distance",
+            PhysicsParams {
+                prediction_distance: 0.0,
+                ..base
+            },
+        ),
+        (
+            "self_contacts",
+            PhysicsParams {
+                self_contacts: false,
+                ..base
+            },
+        ),
+    ];
+    for (name, p) in variants {
+        let b = trajectory(&t, p, steps);
+        assert!(
+            max_diff(&a, &b) > 1e-4,
+            "{name}: the trajectory did not change ({})",
+            max_diff(&a, &b)
+        );
+    }
+}
+
+/// A torso and one limb on a ±30° hinge at full gear 300, in the air.
+const ONE_LIMB: &str = r#"<mujoco model="unimal">
+  <compiler angle="degree"/>
+  <option timestep=".005"><flag filterparent="disable"/></option>
+  <worldbody>
+    <body name="torso/0" pos="0 0 1">
+      <joint name="root" type="free" limited="false" damping="0" armature="0" stiffness="0"/>
+      <geom name="torso/0" type="sphere" size="0.1" density="1000"/>
+      <body name="limb/1" pos="0 0 -0.1">
+        <joint name="limbx/1" type="hinge" axis="1 0 0" pos="0 0 0" range="-30 30"
+               limited="true" damping="0.2" stiffness="1" armature="0.01"/>
+        <geom name="limb/1" type="capsule" fromto="0 0 0 0 0 -0.3" size="0.05" density="500"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="limbx/1" gear="100" ctrlrange="-1 1" ctrllimited="true"/></actuator>
+</mujoco>"#;
+
+/// Largest angle past the upper limit (rad) under full torque for 25 steps.
+fn overshoot(p: PhysicsParams) -> f32 {
+    let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
+    let a = &t.actuators[0];
+    let hi = a.limits.unwrap()[1];
+    let mut sim = Sim::new(&t, p);
+    let mut worst = 0f32;
+    for _ in 0..25 {
+        sim.step(&t, &[a.gear]);
+        worst = worst.max(sim.joint_state(a).0 - hi);
+    }
+    assert!(!sim.is_unstable(&t));
+    worst
+}
+
+#[test]
+fn soft_limits_give_way_as_far_as_their_stiffness_says() {
+    let base = PhysicsParams {
+        substeps: 4,
+        ..PhysicsParams::fast()
+    };
+    let spec = overshoot(base);
+    let soft = |hz: f64| {
+        overshoot(PhysicsParams {
+            joint_limits: JointLimits::Soft,
+            limit_frequency: hz,
+            ..base
+        })
+    };
+    let (soft8, soft80) = (soft(8.0), soft(80.0));
+    assert!(
+        soft8 > 2.0 * spec,
+        "soft 8 Hz {soft8} vs speculative {spec}"
+    );
+    assert!(soft80 < 0.5 * soft8, "soft 80 Hz {soft80} vs 8 Hz {soft8}");
+    // a softer damping ratio lets it swing further
+    let underdamped = overshoot(PhysicsParams {
+        joint_limits: JointLimits::Soft,
+        limit_frequency: 8.0,
+        limit_damping_ratio: 0.1,
+        ..base
+    });
+    assert!(underdamped > soft8, "ζ 0.1 {underdamped} vs ζ 1 {soft8}");
+}
+
+/// A box torso (no joints but one stiff, unactuated-in-effect hinge) on
+/// the ground, optionally with its own friction.
+fn box_robot(friction: f32) -> RobotTemplate {
+    let xml = format!(
+        r#"<mujoco model="unimal">
+  <compiler angle="degree"/>
+  <option timestep=".005"><flag filterparent="disable"/></option>
+  <worldbody>
+    <body name="torso/0" pos="0 0 0.1">
+      <joint name="root" type="free" limited="false" damping="0" armature="0" stiffness="0"/>
+      <geom name="torso/0" type="box" size="0.2 0.2 0.1" density="500" friction="{friction} 0.1 0.1"/>
+      <body name="limb/1" pos="0 0 0.1">
+        <joint name="limbx/1" type="hinge" axis="1 0 0" pos="0 0 0" range="-30 30"
+               limited="true" damping="5" stiffness="10" armature="0.01"/>
+        <geom name="limb/1" type="capsule" fromto="0 0 0 0 0 0.1" size="0.02" density="100"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="limbx/1" gear="10" ctrlrange="-1 1" ctrllimited="true"/></actuator>
+</mujoco>"#
+    );
+    RobotTemplate::from_str(&xml, Path::new("box.xml")).unwrap()
+}
+
+/// Torso height after resting on the flat ground for 50 control steps.
+fn rest_height(p: PhysicsParams) -> f32 {
+    let t = box_robot(0.7);
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut env = Env::new(&t, TaskKind::Flat, p, &mut rng);
+    for _ in 0..50 {
+        env.step(&t, &[0.0]);
+    }
+    env.torso_pos(&t).z
+}
+
+#[test]
+fn contact_settings_set_how_deep_a_body_rests() {
+    let base = PhysicsParams {
+        solver_iterations: 4,
+        ..PhysicsParams::fast()
+    };
+    // the box's half height is 0.1 m: rapier's stiff default rests on it
+    let stiff = rest_height(base);
+    assert!((stiff - 0.1).abs() < 2e-3, "60 Hz contacts: {stiff}");
+    // a soft contact sinks further, the softer the deeper
+    let soft = |hz: f64| {
+        rest_height(PhysicsParams {
+            contact_frequency: hz,
+            contact_damping_ratio: 1.0,
+            ..base
+        })
+    };
+    let (s8, s2) = (soft(8.0), soft(2.0));
+    assert!(s8 < stiff - 1e-4, "8 Hz contacts {s8} vs 60 Hz {stiff}");
+    assert!(s2 < s8 - 1e-3, "2 Hz contacts {s2} vs 8 Hz {s8}");
+}
+
+/// Distance a box slides in 0.4 s from 2 m/s along x.
+fn slide(friction: f32, rule: FrictionCombine) -> f32 {
+    let t = box_robot(friction);
+    let p = PhysicsParams {
+        friction_combine: rule,
+        solver_iterations: 2,
+        ..PhysicsParams::fast()
+    };
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut env = Env::new(&t, TaskKind::Flat, p, &mut rng);
+    for _ in 0..10 {
+        env.step(&t, &[0.0]);
+    }
+    let x0 = env.torso_pos(&t).x;
+    let ang = env.sim.world.bodies[t.torso()].angvel();
+    env.sim
+        .set_torso_velocity(&t, rapier3d::prelude::Vector::new(2.0, 0.0, 0.0), ang);
+    for _ in 0..20 {
+        env.step(&t, &[0.0]);
+    }
+    env.torso_pos(&t).x - x0
+}
+
+#[test]
+fn max_friction_rule_takes_the_larger_coefficient() {
+    // geoms at the ground's 0.7 (every UNIMAL geom): the rule is moot
+    let same_avg = slide(0.7, FrictionCombine::Average);
+    let same_max = slide(0.7, FrictionCombine::Max);
+    assert!(
+        (same_avg - same_max).abs() < 1e-5,
+        "{same_avg} vs {same_max}"
+    );
+    // a grippier box: the mean (1.1) lets it slide further than the max (1.5)
+    let avg = slide(1.5, FrictionCombine::Average);
+    let max = slide(1.5, FrictionCombine::Max);
+    assert!(max < avg - 0.01, "max {max} vs average {avg}");
+    // v²/(2μg) with μ = 1.5 and with μ = 1.1, give or take the contact's give
+    assert!((max - 4.0 / (2.0 * 1.5 * 9.81)).abs() < 0.05, "max {max}");
+    assert!(
+        (avg - 4.0 / (2.0 * 1.1 * 9.81)).abs() < 0.05,
+        "average {avg}"
+    );
+}
