@@ -261,20 +261,22 @@ def overshoot(a):
 
 def inertia(a):
     import mujoco
-    worst, n = 0.0, 0
+    worst, n, cut = 0.0, 0, []
     for f in robot_files(a.drop_robots, a.drop_limit):
         ours = json.loads(sh([a.bin, "env", "rollout", "--robot", f, "--steps", "0", "--json"]))
         m = mujoco.MjModel.from_xml_path(f)
         d = mujoco.MjData(m)
         mujoco.mj_forward(m, d)
-        full = np.zeros((m.nv, m.nv))
-        mujoco.mj_fullM(m, full, d.qM)
-        inv = np.diag(np.linalg.inv(full))
-        for k, x in enumerate(ours["inv_inertia"]):
+        inv = np.zeros((m.nv, m.nv))
+        mujoco.mj_solveM(m, d, inv, np.eye(m.nv))
+        inv = np.diag(inv)
+        for k, (x, c) in enumerate(zip(ours["inv_inertia"], ours["inv_inertia_cut"])):
             mj = inv[m.jnt_dofadr[m.actuator_trnid[k][0]]]
             worst = max(worst, abs(x - mj) / mj)
+            cut.append(c / mj)
             n += 1
-    return {"hinges": n, "max_rel_diff": worst}
+    return {"hinges": n, "max_rel_diff": worst,
+            "cut_over_mujoco_median": float(np.median(cut)), "cut_over_mujoco_max": float(np.max(cut))}
 
 
 def speed(a):
@@ -329,7 +331,9 @@ def markdown(res):
     if "inertia" in res:
         v = res["inertia"]
         L += ["## Joint inertia (diag M⁻¹ at rest, armature included)", "",
-              f"{v['hinges']} hinges, largest relative difference to MuJoCo {v['max_rel_diff']:.1e}", ""]
+              f"{v['hinges']} hinges, largest relative difference to MuJoCo {v['max_rel_diff']:.1e}; "
+              f"the speculative cut's factor ÷ MuJoCo's: median {v['cut_over_mujoco_median']:.2f}, "
+              f"largest {v['cut_over_mujoco_max']:.2f}", ""]
     if "speed" in res:
         v = res["speed"]
         L += ["## Speed (first 20 training robots, 1 thread, per CPU-second)", "",

@@ -112,8 +112,10 @@ pub fn run_env(cmd: EnvCmd) -> Result<()> {
                 "params": params,
                 // diag(M⁻¹) of each actuated DoF at the rest pose, armature
                 // included (actuator order): the multibody's inertia as
-                // rapier sees it, for comparison with MuJoCo's
-                "inv_inertia": loaded.template.actuators.iter().map(|a| a.inv_inertia).collect::<Vec<_>>(),
+                // rapier sees it, for comparison with MuJoCo's; and the
+                // factor the speculative cut uses
+                "inv_inertia": loaded.template.actuators.iter().map(|a| a.rest_inv_inertia).collect::<Vec<_>>(),
+                "inv_inertia_cut": loaded.template.actuators.iter().map(|a| a.inv_inertia).collect::<Vec<_>>(),
             });
             if json {
                 println!("{out}");

@@ -55,9 +55,15 @@ pub struct ActuatedJoint {
     pub body_index: usize,
     /// The hinge's limits (rad, rapier coordinates), if limited.
     pub limits: Option<[f32; 2]>,
-    /// `diag(M⁻¹)` of this DoF at the rest pose (armature included): a
-    /// rough torque → acceleration factor for predicting limit hits.
+    /// The torque → acceleration factor the speculative cut predicts limit
+    /// hits with: `diag(M⁻¹)` of this DoF as the loader leaves the robot,
+    /// before rapier has given the bodies their mass (that happens at the
+    /// first step), so in effect 1 / armature. Kept so, as the `fast`
+    /// profile has always run; the true value is `rest_inv_inertia`.
     pub inv_inertia: f32,
+    /// `diag(M⁻¹)` of this DoF at the rest pose with the bodies' masses
+    /// and armature: what MuJoCo's `dof_invweight0` holds.
+    pub rest_inv_inertia: f32,
 }
 
 /// The rapier state of one robot plus whatever static geometry the task adds.
@@ -256,6 +262,7 @@ impl RobotTemplate {
             actuators.push(ActuatedJoint {
                 limits,
                 inv_inertia: 0.0,
+                rest_inv_inertia: 0.0,
                 name: jname.unwrap_or_else(|| name.clone()),
                 gear,
                 parent: handles.joints[ji].link1,
@@ -273,6 +280,18 @@ impl RobotTemplate {
                 let inv = mb.dof_inverse_inertia(&world.bodies);
                 for a in &mut actuators {
                     a.inv_inertia = inv.get(a.dof).copied().unwrap_or(0.0);
+                }
+            }
+            // the same with the bodies' mass properties in place, on a copy
+            // (the template itself stays as loaded)
+            let mut w = world.clone();
+            for (_, rb) in w.bodies.iter_mut() {
+                rb.recompute_mass_properties_from_colliders(&w.colliders);
+            }
+            if let Some(mb) = w.multibody_joints.get_multibody_mut(mbi) {
+                let inv = mb.dof_inverse_inertia(&w.bodies);
+                for a in &mut actuators {
+                    a.rest_inv_inertia = inv.get(a.dof).copied().unwrap_or(0.0);
                 }
             }
         }

@@ -718,6 +718,7 @@ struct VecEnvState {
 /// Format 3's layout: the same but for four physics settings (substeps,
 /// solver iterations, speculative limits, self contacts).
 #[derive(serde::Deserialize)]
+#[cfg_attr(test, derive(serde::Serialize))]
 struct VecEnvStateV3 {
     format: u32,
     task: String,
@@ -919,6 +920,67 @@ impl VecEnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A VecEnv's snapshot rewritten in format 3's layout with the four
+    /// settings that format kept.
+    fn as_format_3(bytes: &[u8], four: (usize, usize, bool, bool)) -> Vec<u8> {
+        let s: VecEnvState = bincode::deserialize(bytes).unwrap();
+        bincode::serialize(&VecEnvStateV3 {
+            format: 3,
+            task: s.task,
+            params: four,
+            robot_names: s.robot_names,
+            weights: s.weights,
+            unstable_episodes: s.unstable_episodes,
+            slots: s.slots,
+            obs: s.obs,
+            obs_mask: s.obs_mask,
+            act_mask: s.act_mask,
+            hfield: s.hfield,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn format_3_states_restore_as_the_fast_profile_only() {
+        let d = std::env::temp_dir().join(format!("morphadapt-v3state-{}", std::process::id()));
+        let files = super::super::generate::write_random(1, 3, &d).unwrap();
+        let fast = PhysicsParams::fast();
+        let mut a = VecEnv::with_params(&files, TaskKind::Flat, 2, 5, fast).unwrap();
+        a.step(&vec![0.3; 2 * ACT_SLOTS]);
+        let v3 = as_format_3(&a.snapshot().unwrap(), (1, 1, true, true));
+        let mut b = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, fast).unwrap();
+        b.restore(&v3).unwrap();
+        assert_eq!(a.obs().obs, b.obs().obs);
+        let (sa, sb) = (
+            a.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
+            b.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
+        );
+        assert_eq!(sa, sb);
+        // format 3 written with two iterations is not the fast profile
+        let v3 = as_format_3(&a.snapshot().unwrap(), (1, 2, true, true));
+        let e = format!("{:#}", b.restore(&v3).unwrap_err());
+        assert!(e.contains("physics"), "{e}");
+        // nor is any format-3 state the default profile, once that differs
+        let mut c = VecEnv::with_params(
+            &files,
+            TaskKind::Flat,
+            2,
+            9,
+            PhysicsParams {
+                solver_iterations: 3,
+                ..fast
+            },
+        )
+        .unwrap();
+        let v3 = as_format_3(&a.snapshot().unwrap(), (1, 1, true, true));
+        assert!(c.restore(&v3).is_err());
+        let mut bad = v3.clone();
+        bad[..4].copy_from_slice(&2u32.to_le_bytes());
+        let e = format!("{:#}", b.restore(&bad).unwrap_err());
+        assert!(e.contains("format 2"), "{e}");
+        std::fs::remove_dir_all(&d).ok();
+    }
 
     #[test]
     fn robots_are_drawn_in_proportion_to_their_weights() {
