@@ -49,6 +49,7 @@ fn trace_records_the_evaluated_episode() {
             keep_checkpoints: None,
             resume: false,
             progress: false,
+            physics: Default::default(),
             base: None,
         },
         &PhysicsFactory,
@@ -62,6 +63,7 @@ fn trace_records_the_evaluated_episode() {
         device: DeviceArg::Cpu,
         seed: 5,
         out: out.clone(),
+        physics: Default::default(),
     })
     .unwrap();
     assert_eq!(eps.len(), 2, "one episode per run robot");
@@ -79,6 +81,7 @@ fn trace_records_the_evaluated_episode() {
             seed: 5,
             adapter: None,
             sampled: false,
+            physics: Default::default(),
         },
         &PhysicsFactory,
     )

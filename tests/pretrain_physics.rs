@@ -52,6 +52,7 @@ fn run(d: &Path, out: &str) -> Vec<morphadapt::exp::metrics::MetricsRow> {
             keep_checkpoints: None,
             resume: false,
             progress: false,
+            physics: Default::default(),
             base: None,
         },
         &PhysicsFactory,
@@ -87,6 +88,7 @@ fn tiny_physics_run_is_deterministic_and_evaluates() {
             seed: 0,
             adapter: None,
             sampled: false,
+            physics: Default::default(),
         },
         &PhysicsFactory,
     )

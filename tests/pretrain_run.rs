@@ -53,6 +53,7 @@ fn opts(d: &Path, out: &str) -> PretrainOptions {
         keep_checkpoints: None,
         resume: false,
         progress: false,
+        physics: Default::default(),
         base: None,
     }
 }
@@ -150,6 +151,7 @@ fn eval_reports_every_robot_as_json() {
             seed: 0,
             adapter: None,
             sampled: false,
+            physics: Default::default(),
         },
         &TOY,
     )

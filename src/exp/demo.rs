@@ -188,6 +188,7 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
             keep_checkpoints: None,
             resume: false,
             progress: true,
+            physics: Default::default(),
             base: None,
         },
         &PhysicsFactory,
@@ -203,6 +204,7 @@ pub fn demo(o: &DemoOptions) -> Result<DemoResult> {
                 seed: 1,
                 adapter: None,
                 sampled: false,
+                physics: Default::default(),
             },
             &PhysicsFactory,
         )
