@@ -1094,6 +1094,28 @@ fn battery() -> Vec<Vec<f32>> {
     let lo = be.lora_backward(&x, &w, &a, &bm, &xa, &dy, 2.0, true);
     let eg = be.embed_backward(&x, &mask, &dy, 3.0);
     let gn = be.grad_norm(&[&lg.dw.as_ref().unwrap().clone(), &lo.da]);
+    // Skinny products: an Aᵀ·B over three K parts (both orientations) and a
+    // narrow output with its rows split between tasks.
+    let (kl, wl) = (5000usize, 40usize);
+    let ul = f32v(&randn(&mut r, kl * 8));
+    let vl = f32v(&randn(&mut r, kl * wl));
+    let mut lk = vec![0.0f32; 8 * wl];
+    gemm::gemm(true, false, 8, wl, kl, 1.0, &ul, &vl, 0.0, &mut lk);
+    let mut lkt = vec![0.0f32; wl * 8];
+    gemm::gemm(true, false, wl, 8, kl, 1.0, &vl, &ul, 0.0, &mut lkt);
+    let mut nar = vec![0.0f32; kl * 8];
+    gemm::gemm(
+        false,
+        true,
+        kl,
+        8,
+        wl,
+        1.0,
+        &vl,
+        &ul[..8 * wl],
+        0.0,
+        &mut nar,
+    );
     vec![
         y.data,
         lg.dx.unwrap().data,
@@ -1114,6 +1136,9 @@ fn battery() -> Vec<Vec<f32>> {
         eg.db.data,
         eg.dpos.data,
         gn.data,
+        lk,
+        lkt,
+        nar,
     ]
 }
 
@@ -1228,6 +1253,228 @@ fn avx512_sgemm_every_layout_matches_naive() {
                 );
             }
         }
+    }
+}
+
+/// Drives `skinny::sgemm` (and `gemm`'s dispatch to it) over every width
+/// 1..=16, row counts that are not multiples of its 16-row tile, every
+/// layout it takes, alpha and beta, K from 1 to past several `KPART`
+/// parts, and wide sides past one column chunk; against the f64 naive
+/// product, tolerance `f32_tol(k)` (k·1e-7 relative to
+/// max(1, |want|): f32 rounding of a k-term sum of products in [-1, 1]).
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn skinny_sgemm_matches_naive_every_layout_and_width() {
+    use morphadapt::reference::skinny;
+    if !std::arch::is_x86_feature_detected!("avx512f") {
+        eprintln!("skinny_sgemm: this CPU has no AVX-512F; the kernel is not used here");
+        return;
+    }
+    let mut r = rng(17);
+    let mut cases: Vec<(bool, bool, usize, usize, usize)> = Vec::new();
+    // narrow: A [m, k] in place, n ≤ 16, B either way round.
+    for n in 1usize..=16 {
+        for &(m, k) in &[
+            (1usize, 1usize),
+            (5, 17),
+            (16, 128),
+            (17, 3),
+            (45, 300),
+            (300, 33),
+            (37, 5000),
+        ] {
+            for tb in [false, true] {
+                cases.push((false, tb, m, n, k));
+            }
+        }
+    }
+    // long_k: Aᵀ·B, the small side either m or n, K over 1, 2 and 3 parts.
+    for &(m, n, k) in &[
+        (1usize, 1usize, 1usize),
+        (8, 40, 4500),
+        (8, 1, 2049),
+        (3, 600, 2100),
+        (16, 16, 100),
+        (13, 7, 9),
+        (5, 13, 3),
+        (33, 5, 4097),
+        (700, 9, 300),
+        (9, 17, 2048),
+    ] {
+        cases.push((true, false, m, n, k));
+    }
+    for (ta, tb, m, n, k) in cases {
+        assert!(skinny::applies(ta, tb, m, n), "{m}x{n}x{k} ta={ta} tb={tb}");
+        let a = randn(&mut r, m * k);
+        let b = randn(&mut r, k * n);
+        let c0 = randn(&mut r, m * n);
+        let prod = naive_gemm(ta, tb, m, n, k, &a, &b);
+        let (af, bf) = (f32v(&a), f32v(&b));
+        let want: Vec<f64> = prod.iter().zip(&c0).map(|(p, c)| 1.5 * p - c).collect();
+        let mut c = f32v(&c0);
+        skinny::sgemm(ta, tb, m, n, k, 1.5, &af, &bf, -1.0, &mut c);
+        let name = format!("skinny {m}x{n}x{k} ta={ta} tb={tb}");
+        assert_close_f32(&name, &c, &want, f32_tol(k));
+        // beta = 0 ignores whatever C held; gemm dispatches here.
+        let mut cn = vec![f32::NAN; m * n];
+        gemm::gemm(ta, tb, m, n, k, 1.0f32, &af, &bf, 0.0, &mut cn);
+        assert_close_f32(&format!("{name} via gemm"), &cn, &prod, f32_tol(k));
+        let mut cs = vec![f32::NAN; m * n];
+        skinny::sgemm(ta, tb, m, n, k, 1.0, &af, &bf, 0.0, &mut cs);
+        assert!(
+            cn.iter().zip(&cs).all(|(x, y)| x.to_bits() == y.to_bits()),
+            "{name}: gemm did not take the skinny path"
+        );
+    }
+}
+
+/// `gemm_new_plus` (LoRA's two products in one set of accumulators, bias
+/// and ReLU after their sum) against the f64 naive sum, over shapes that
+/// take the AVX-512 path with a short last row panel and K past one
+/// 128-deep block, both B layouts of each product; f32 tolerance
+/// `f32_tol(k + k2)`, and the f64 path (accumulated separately) to 1e-12.
+#[test]
+fn gemm_new_plus_matches_naive_sum_of_products() {
+    let mut r = rng(18);
+    for &(m, n, k, k2) in &[
+        (14usize, 32usize, 1usize, 1usize),
+        (45, 70, 40, 5),
+        (33, 300, 130, 8),
+        (29, 33, 300, 16),
+        (7, 20, 9, 3),
+    ] {
+        for (tb, tb2) in [(false, false), (true, false), (false, true), (true, true)] {
+            let a = randn(&mut r, m * k);
+            let b = randn(&mut r, k * n);
+            let a2 = randn(&mut r, m * k2);
+            let b2 = randn(&mut r, k2 * n);
+            let bias = randn(&mut r, n);
+            let (p1, p2) = (
+                naive_gemm(false, tb, m, n, k, &a, &b),
+                naive_gemm(false, tb2, m, n, k2, &a2, &b2),
+            );
+            for relu in [false, true] {
+                let want: Vec<f64> = (0..m * n)
+                    .map(|i| {
+                        let v = 0.5 * (p1[i] + 2.0 * p2[i]) + bias[i % n];
+                        if relu {
+                            v.max(0.0)
+                        } else {
+                            v
+                        }
+                    })
+                    .collect();
+                let name = format!("gemm_new_plus {m}x{n}x{k}+{k2} tb={tb} tb2={tb2} relu={relu}");
+                let (a2f, b2f) = (f32v(&a2), f32v(&b2));
+                let plus = gemm::Plus {
+                    k: k2,
+                    a: &a2f,
+                    b: &b2f,
+                    tb: tb2,
+                    s: 2.0f32,
+                };
+                let c = gemm::gemm_new_plus(
+                    tb,
+                    m,
+                    n,
+                    k,
+                    0.5f32,
+                    &f32v(&a),
+                    &f32v(&b),
+                    plus,
+                    Some(&f32v(&bias)),
+                    relu,
+                );
+                assert_close_f32(&name, &c, &want, f32_tol(k + k2));
+                let plus64 = gemm::Plus {
+                    k: k2,
+                    a: &a2,
+                    b: &b2,
+                    tb: tb2,
+                    s: 2.0f64,
+                };
+                let c64 = gemm::gemm_new_plus(tb, m, n, k, 0.5, &a, &b, plus64, Some(&bias), relu);
+                for (i, (g, w)) in c64.iter().zip(&want).enumerate() {
+                    assert!(
+                        (g - w).abs() <= 1e-12 * w.abs().max(1.0),
+                        "{name} f64[{i}]: {g} vs {w}"
+                    );
+                }
+            }
+        }
+    }
+}
+
+/// The f32 LoRA forward and backward (fused products, skinny rank-r
+/// products) against the f64 kernels at shapes where the AVX-512 paths run:
+/// more than 14 rows with a short last panel, outputs ≥ 32 wide, and depths
+/// past one 128-deep block. Tolerance 1e-6·depth relative to max(1, |want|),
+/// depth the longest reduction (n for dA and dB): ten times a plain f32
+/// product's, since the f32 chain rounds x·A (or dy·Bᵀ) before the second
+/// product uses it.
+#[test]
+fn lora_f32_matches_f64_where_the_avx512_paths_run() {
+    let be = CpuBackend::new();
+    let mut r = rng(19);
+    for &(n, din, dout, rank) in &[
+        (45usize, 40usize, 70usize, 5usize),
+        (61, 130, 300, 8),
+        (3000, 33, 40, 16),
+    ] {
+        let x = round32(&randn(&mut r, n * din));
+        let w = round32(&randn(&mut r, dout * din));
+        let bias = round32(&randn(&mut r, dout));
+        let a = round32(&randn(&mut r, din * rank));
+        let bm = round32(&randn(&mut r, rank * dout));
+        let dy = round32(&randn(&mut r, n * dout));
+        let s = 2.0;
+        let (tx, tw, ta, tbm) = (
+            up(&be, &x, &[n, din]),
+            up(&be, &w, &[dout, din]),
+            up(&be, &a, &[din, rank]),
+            up(&be, &bm, &[rank, dout]),
+        );
+        let (ty, txa) = be.lora(
+            &tx,
+            &tw,
+            Some(&up(&be, &bias, &[dout])),
+            &ta,
+            &tbm,
+            s as f32,
+        );
+        let (y, xa) = lora::lora_forward(&x, &w, Some(&bias), &a, &bm, s, n, din, dout, rank);
+        let name = format!("lora {n}x{din}->{dout} r{rank}");
+        assert_close_f32(
+            &format!("{name} y"),
+            &ty.data,
+            &y,
+            f32_tol(din + rank) * 10.0,
+        );
+        assert_close_f32(&format!("{name} xa"), &txa.data, &xa, f32_tol(din));
+        let g = be.lora_backward(
+            &tx,
+            &tw,
+            &ta,
+            &tbm,
+            &txa,
+            &up(&be, &dy, &[n, dout]),
+            s as f32,
+            true,
+        );
+        let wg = lora::lora_backward(&x, &w, &a, &bm, &xa, &dy, s, true, n, din, dout, rank);
+        assert_close_f32(
+            &format!("{name} dx"),
+            &g.dx.unwrap().data,
+            wg.dx.as_ref().unwrap(),
+            f32_tol(dout) * 10.0,
+        );
+        assert_close_f32(&format!("{name} dA"), &g.da.data, &wg.da, f32_tol(n) * 10.0);
+        assert_close_f32(
+            &format!("{name} dB"),
+            &g.dbm.data,
+            &wg.dbm,
+            f32_tol(n) * 10.0,
+        );
     }
 }
 

@@ -1,14 +1,17 @@
 //! Matrix products for the reference kernels: one BLAS-like entry point over
 //! row-major slices. Every product runs its K loop in order for each output
-//! element and splits only output tiles between threads, so results do not
-//! depend on the thread count.
+//! element (or, in `skinny::long_k`, over fixed K parts added in a fixed
+//! order) and splits only output tiles or those parts between threads, so
+//! results do not depend on the thread count.
 //!
 //! f32 on a CPU with AVX-512F takes our own packed GEMM (`avx512`, a 14×32
 //! micro-kernel): on the 2-core AVX-512 dev machine it matched or beat
 //! matrixmultiply (whose sgemm has no AVX-512 kernel) at the linear forward
 //! and dx shapes, and roughly matched PyTorch's CPU GEMM at the forward (see
-//! `bench_linear_forward`). Everything else (f64, outputs narrower than 32 or
-//! shorter than 14, other CPUs) goes through matrixmultiply.
+//! `bench_linear_forward`). f32 products with a side of at most 16 (LoRA's
+//! rank-r factors, the decoder's outputs) take `super::skinny`, which reads
+//! the big operand in place. Everything else (f64, other short or narrow
+//! outputs, other CPUs) goes through matrixmultiply.
 use super::float::Float;
 use rayon::prelude::*;
 
@@ -107,25 +110,195 @@ pub fn gemm_bias_relu<F: Float>(
         for v in c.iter_mut() {
             *v = if beta == F::ZERO { F::ZERO } else { *v * beta };
         }
+    } else if use_skinny::<F>(ta, tb, m, n) {
+        #[cfg(target_arch = "x86_64")]
+        {
+            // SAFETY: F is f32 (checked by TypeId in use_skinny).
+            let cast =
+                |s: &[F]| unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) };
+            let c32 =
+                unsafe { std::slice::from_raw_parts_mut(c.as_mut_ptr() as *mut f32, c.len()) };
+            let to32 = |v: F| v.to_f64() as f32;
+            super::skinny::sgemm(
+                ta,
+                tb,
+                m,
+                n,
+                k,
+                to32(alpha),
+                cast(a),
+                cast(b),
+                to32(beta),
+                c32,
+            );
+        }
     } else {
         gemm_matrixmultiply(ta, tb, m, n, k, alpha, a, b, beta, c);
     }
     if bias.is_some() || relu {
-        c.par_chunks_mut(64 * n).for_each(|rows| {
-            for row in rows.chunks_mut(n) {
-                if let Some(bias) = bias {
-                    for (v, &bb) in row.iter_mut().zip(bias) {
-                        *v += bb;
-                    }
-                }
-                if relu {
-                    for v in row.iter_mut() {
-                        *v = v.max(F::ZERO);
-                    }
+        add_bias_relu(c, n, bias, relu);
+    }
+}
+
+/// `C[i, j] += bias[j]`, then ReLU, over rows of n (the paths without a fused epilogue).
+fn add_bias_relu<F: Float>(c: &mut [F], n: usize, bias: Option<&[F]>, relu: bool) {
+    c.par_chunks_mut(64 * n).for_each(|rows| {
+        for row in rows.chunks_mut(n) {
+            if let Some(bias) = bias {
+                for (v, &bb) in row.iter_mut().zip(bias) {
+                    *v += bb;
                 }
             }
-        });
+            if relu {
+                for v in row.iter_mut() {
+                    *v = v.max(F::ZERO);
+                }
+            }
+        }
+    });
+}
+
+/// A fresh `relu?(alpha·op(A)·op(B) + bias)` `[m, n]` (`gemm_bias_relu`
+/// into a new buffer with `beta = 0`). Where the AVX-512 path runs, the
+/// buffer is not zeroed first.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_new<F: Float>(
+    ta: bool,
+    tb: bool,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: F,
+    a: &[F],
+    b: &[F],
+    bias: Option<&[F]>,
+    relu: bool,
+) -> Vec<F> {
+    #[cfg(target_arch = "x86_64")]
+    if m > 0 && n > 0 && k > 0 && use_avx512::<F>(ta, m, n) {
+        assert_eq!(
+            a.len(),
+            m * k,
+            "gemm: A has {} values, want {m}x{k}",
+            a.len()
+        );
+        assert_eq!(
+            b.len(),
+            k * n,
+            "gemm: B has {} values, want {k}x{n}",
+            b.len()
+        );
+        // SAFETY: F is f32 (checked by TypeId in use_avx512), so the casts
+        // and the Vec's reinterpretation only rename the element type.
+        let cast =
+            |s: &[F]| unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) };
+        let c = avx512::sgemm_new(
+            ta,
+            tb,
+            m,
+            n,
+            k,
+            alpha.to_f64() as f32,
+            cast(a),
+            cast(b),
+            bias.map(cast),
+            relu,
+        );
+        let mut c = std::mem::ManuallyDrop::new(c);
+        return unsafe { Vec::from_raw_parts(c.as_mut_ptr() as *mut F, c.len(), c.capacity()) };
     }
+    let mut c = vec![F::ZERO; m * n];
+    gemm_bias_relu(ta, tb, m, n, k, alpha, a, b, F::ZERO, &mut c, bias, relu);
+    c
+}
+
+/// A second product for `gemm_new_plus`: `s·A2·op(B2)` with A2 stored
+/// `[m, k]` and B2 stored `[k, n]`, or `[n, k]` when `tb`.
+#[derive(Clone, Copy)]
+pub struct Plus<'a, F> {
+    pub k: usize,
+    pub a: &'a [F],
+    pub b: &'a [F],
+    pub tb: bool,
+    pub s: F,
+}
+
+/// A fresh `relu?(alpha·(A·op(B) + s·A2·op(B2)) + bias)` `[m, n]`, A stored
+/// `[m, k]`. Where the AVX-512 path runs, both products share one set of
+/// accumulators (one pass over C, no zeroing); elsewhere the second is
+/// accumulated into the first, then bias and ReLU.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_new_plus<F: Float>(
+    tb: bool,
+    m: usize,
+    n: usize,
+    k: usize,
+    alpha: F,
+    a: &[F],
+    b: &[F],
+    plus: Plus<'_, F>,
+    bias: Option<&[F]>,
+    relu: bool,
+) -> Vec<F> {
+    #[cfg(target_arch = "x86_64")]
+    if m > 0 && n > 0 && k > 0 && use_avx512::<F>(false, m, n) {
+        assert_eq!(
+            a.len(),
+            m * k,
+            "gemm: A has {} values, want {m}x{k}",
+            a.len()
+        );
+        assert_eq!(
+            b.len(),
+            k * n,
+            "gemm: B has {} values, want {k}x{n}",
+            b.len()
+        );
+        // SAFETY: F is f32 (checked by TypeId in use_avx512), so the casts
+        // and the Vec's reinterpretation only rename the element type.
+        let cast =
+            |s: &[F]| unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) };
+        let extra = avx512::Extra {
+            k: plus.k,
+            a: cast(plus.a),
+            b: cast(plus.b),
+            tb: plus.tb,
+            s: plus.s.to_f64() as f32,
+        };
+        let c = avx512::sgemm_new_with(
+            false,
+            tb,
+            m,
+            n,
+            k,
+            alpha.to_f64() as f32,
+            cast(a),
+            cast(b),
+            (plus.k > 0).then_some(extra),
+            bias.map(cast),
+            relu,
+        );
+        let mut c = std::mem::ManuallyDrop::new(c);
+        return unsafe { Vec::from_raw_parts(c.as_mut_ptr() as *mut F, c.len(), c.capacity()) };
+    }
+    let mut c = vec![F::ZERO; m * n];
+    gemm(false, tb, m, n, k, alpha, a, b, F::ZERO, &mut c);
+    gemm(
+        false,
+        plus.tb,
+        m,
+        n,
+        plus.k,
+        alpha * plus.s,
+        plus.a,
+        plus.b,
+        F::ONE,
+        &mut c,
+    );
+    if bias.is_some() || relu {
+        add_bias_relu(&mut c, n, bias, relu);
+    }
+    c
 }
 
 /// The portable path: matrixmultiply's sgemm/dgemm over strided views
@@ -167,6 +340,22 @@ fn gemm_matrixmultiply<F: Float>(
     }
 }
 
+/// Whether this call takes the skinny AVX-512 path (`super::skinny`): f32,
+/// AVX-512F, and a side of at most 16 that a packed GEMM tile would waste.
+fn use_skinny<F: Float>(ta: bool, tb: bool, m: usize, n: usize) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::any::TypeId::of::<F>() == std::any::TypeId::of::<f32>()
+            && super::skinny::applies(ta, tb, m, n)
+            && std::arch::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = (ta, tb, m, n);
+        false
+    }
+}
+
 /// Whether this call takes the AVX-512 path: f32, the CPU has AVX-512F, the
 /// output is at least one full micro-tile wide and tall, and A is not stored
 /// transposed (the `xᵀ·dy` weight-gradient layout, K = rows: matrixmultiply
@@ -198,6 +387,7 @@ fn use_avx512<F: Float>(ta: bool, m: usize, n: usize) -> bool {
 pub mod avx512 {
     use rayon::prelude::*;
     use std::arch::x86_64::*;
+    use std::mem::MaybeUninit;
 
     pub const MR: usize = 14;
     pub const NR: usize = 32;
@@ -209,24 +399,41 @@ pub mod avx512 {
 
     /// `B` (stored `[k, n]`, or `[n, k]` when `tb`) as ceil(n/NR) contiguous
     /// panels of `[k][NR]`, zero-padded past column n.
-    fn pack_b(tb: bool, n: usize, k: usize, b: &[f32]) -> Vec<f32> {
+    fn pack_b(tb: bool, n: usize, k: usize, b: &[f32], extra: Option<&Extra>) -> Vec<f32> {
         let panels = n.div_ceil(NR);
-        let mut bp = vec![0.0f32; panels * k * NR];
-        bp.par_chunks_mut(k * NR).enumerate().for_each(|(jp, dst)| {
-            let j0 = jp * NR;
-            let w = NR.min(n - j0);
+        let k2 = extra.map_or(0, |e| e.k);
+        let kt = k + k2;
+        let mut bp = vec![0.0f32; panels * kt * NR];
+        // Rows 0..k of a panel from B, rows k..k+k2 from s·B2.
+        let fill = |dst: &mut [f32], tb: bool, k: usize, b: &[f32], j0: usize, w: usize, s: f32| {
             if tb {
                 for j in 0..w {
                     for (p, &v) in b[(j0 + j) * k..(j0 + j + 1) * k].iter().enumerate() {
-                        dst[p * NR + j] = v;
+                        dst[p * NR + j] = s * v;
                     }
                 }
             } else {
                 for p in 0..k {
-                    dst[p * NR..p * NR + w].copy_from_slice(&b[p * n + j0..p * n + j0 + w]);
+                    for (d, &v) in dst[p * NR..p * NR + w]
+                        .iter_mut()
+                        .zip(&b[p * n + j0..p * n + j0 + w])
+                    {
+                        *d = s * v;
+                    }
                 }
             }
-        });
+        };
+        bp.par_chunks_mut(kt * NR)
+            .enumerate()
+            .for_each(|(jp, dst)| {
+                let j0 = jp * NR;
+                let w = NR.min(n - j0);
+                let (main, rest) = dst.split_at_mut(k * NR);
+                fill(main, tb, k, b, j0, w, 1.0);
+                if let Some(e) = extra {
+                    fill(rest, e.tb, e.k, e.b, j0, w, e.s);
+                }
+            });
         bp
     }
 
@@ -263,12 +470,32 @@ pub mod avx512 {
         }
     }
 
-    /// What the last K block adds after `alpha·acc + beta·C`: a per-column
-    /// bias (null: none; else it points at this tile's first column) and ReLU.
+    /// What the last K block adds: `k2` more depths of a second product
+    /// into the same accumulators (A2 at `a2` with strides `rsa2`/`csa2`;
+    /// its B rows follow B's in the packed panel), then, after
+    /// `alpha·acc + beta·C`, a per-column bias (null: none; else it points
+    /// at this tile's first column) and ReLU.
     #[derive(Clone, Copy)]
     struct Epilogue {
+        k2: usize,
+        a2: *const f32,
+        rsa2: usize,
+        csa2: usize,
         bias: *const f32,
         relu: bool,
+    }
+
+    /// A second product `s·A2·op(B2)` summed into the accumulators of
+    /// `sgemm_new_with`: A2 stored `[m, k]`, B2 stored `[k, n]`, or `[n, k]`
+    /// when `tb`. LoRA's low-rank term rides on the frozen product this way
+    /// instead of a second pass over C.
+    #[derive(Clone, Copy)]
+    pub struct Extra<'a> {
+        pub k: usize,
+        pub a: &'a [f32],
+        pub b: &'a [f32],
+        pub tb: bool,
+        pub s: f32,
     }
 
     /// Column masks for the two 16-lane halves of a tile `cols` wide.
@@ -322,9 +549,14 @@ pub mod avx512 {
         }
         let (m0, m1) = col_masks(cols);
         let mut acc = [[_mm512_setzero_ps(); 2]; MR];
+        // Row offsets computed once, wrapping pointer steps and loads by
+        // intrinsic only: with debug assertions on (the dev profile the
+        // benchmarks build) a `*ap.add(i * rsa)` per broadcast carries
+        // overflow and alignment checks that pushed accumulators to the stack.
+        let offs: [usize; MR] = std::array::from_fn(|i| i.wrapping_mul(rsa));
         macro_rules! fma_row {
-            ($b0:ident, $b1:ident, $ap:ident, $($i:literal)*) => {$(
-                let ai = _mm512_set1_ps(*$ap.add($i * rsa));
+            ($b0:ident, $b1:ident, $ap:ident, $offs:ident, $($i:literal)*) => {$(
+                let ai = _mm512_broadcastss_ps(_mm_load_ss($ap.wrapping_add($offs[$i])));
                 acc[$i][0] = _mm512_fmadd_ps(ai, $b0, acc[$i][0]);
                 acc[$i][1] = _mm512_fmadd_ps(ai, $b1, acc[$i][1]);
             )*};
@@ -333,9 +565,20 @@ pub mod avx512 {
         for _ in 0..kc {
             let b0 = _mm512_maskz_loadu_ps(m0, bp);
             let b1 = _mm512_maskz_loadu_ps(m1, bp.wrapping_add(16));
-            fma_row!(b0, b1, ap, 0 1 2 3 4 5 6 7 8 9 10 11 12 13);
+            fma_row!(b0, b1, ap, offs, 0 1 2 3 4 5 6 7 8 9 10 11 12 13);
             ap = ap.wrapping_add(csa);
             bp = bp.wrapping_add(ldb);
+        }
+        if ep.k2 > 0 {
+            let offs2: [usize; MR] = std::array::from_fn(|i| i.wrapping_mul(ep.rsa2));
+            let mut ap = ep.a2;
+            for _ in 0..ep.k2 {
+                let b0 = _mm512_maskz_loadu_ps(m0, bp);
+                let b1 = _mm512_maskz_loadu_ps(m1, bp.wrapping_add(16));
+                fma_row!(b0, b1, ap, offs2, 0 1 2 3 4 5 6 7 8 9 10 11 12 13);
+                ap = ap.wrapping_add(ep.csa2);
+                bp = bp.wrapping_add(ldb);
+            }
         }
         let va = _mm512_set1_ps(alpha);
         let vb = _mm512_set1_ps(beta);
@@ -393,6 +636,92 @@ pub mod avx512 {
         bias: Option<&[f32]>,
         relu: bool,
     ) {
+        // SAFETY: C is initialised, and the kernel stores only f32 values.
+        let cu = unsafe { &mut *(c as *mut [f32] as *mut [MaybeUninit<f32>]) };
+        unsafe { sgemm_core(ta, tb, m, n, k, alpha, a, b, beta, cu, None, bias, relu) }
+    }
+
+    /// A fresh `relu?(alpha·op(A)·op(B) + bias)` `[m, n]`: every element is
+    /// stored once by the kernel, so the buffer is never zeroed first (a
+    /// serial memset of the whole output, 250 MB for the feed-forward
+    /// hidden layer at paper size).
+    #[allow(clippy::too_many_arguments)]
+    pub fn sgemm_new(
+        ta: bool,
+        tb: bool,
+        m: usize,
+        n: usize,
+        k: usize,
+        alpha: f32,
+        a: &[f32],
+        b: &[f32],
+        bias: Option<&[f32]>,
+        relu: bool,
+    ) -> Vec<f32> {
+        sgemm_new_with(ta, tb, m, n, k, alpha, a, b, None, bias, relu)
+    }
+
+    /// `sgemm_new` of `relu?(alpha·(op(A)·op(B) + s·A2·op(B2)) + bias)`, the
+    /// second product from `extra` summed in the same accumulators.
+    #[allow(clippy::too_many_arguments)]
+    pub fn sgemm_new_with(
+        ta: bool,
+        tb: bool,
+        m: usize,
+        n: usize,
+        k: usize,
+        alpha: f32,
+        a: &[f32],
+        b: &[f32],
+        extra: Option<Extra>,
+        bias: Option<&[f32]>,
+        relu: bool,
+    ) -> Vec<f32> {
+        let mut c = Vec::with_capacity(m * n);
+        // SAFETY: beta = 0, so C is only written; `sgemm_core` stores every
+        // element of its m×n output (each row block, each K block from the
+        // first), which makes all m·n values initialised before set_len.
+        unsafe {
+            sgemm_core(
+                ta,
+                tb,
+                m,
+                n,
+                k,
+                alpha,
+                a,
+                b,
+                0.0,
+                &mut c.spare_capacity_mut()[..m * n],
+                extra,
+                bias,
+                relu,
+            );
+            c.set_len(m * n);
+        }
+        c
+    }
+
+    /// The kernel behind `sgemm_bias_relu` and `sgemm_new`.
+    ///
+    /// # Safety
+    /// With `beta != 0`, every element of `c` must be initialised.
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sgemm_core(
+        ta: bool,
+        tb: bool,
+        m: usize,
+        n: usize,
+        k: usize,
+        alpha: f32,
+        a: &[f32],
+        b: &[f32],
+        beta: f32,
+        c: &mut [MaybeUninit<f32>],
+        extra: Option<Extra>,
+        bias: Option<&[f32]>,
+        relu: bool,
+    ) {
         assert!(
             std::arch::is_x86_feature_detected!("avx512f"),
             "sgemm: AVX-512F missing"
@@ -403,11 +732,17 @@ pub mod avx512 {
         if let Some(bias) = bias {
             assert_eq!(bias.len(), n, "sgemm: bias length");
         }
+        if let Some(e) = &extra {
+            assert!(!ta, "sgemm: a second product needs A stored [m, k]");
+            assert_eq!(e.a.len(), m * e.k, "sgemm: A2 length");
+            assert_eq!(e.b.len(), e.k * n, "sgemm: B2 length");
+        }
         assert!(m > 0 && n > 0 && k > 0, "sgemm: empty product");
+        let k2 = extra.as_ref().map_or(0, |e| e.k);
         // Packed B panels are contiguous: a strided [k, n] B with n a
         // multiple of 128 floats would crowd a few L1 sets instead.
-        let packed = pack_b(tb, n, k, b);
-        let (bsrc, ldb, pstride): (&[f32], usize, usize) = (&packed, NR, k * NR);
+        let packed = pack_b(tb, n, k, b, extra.as_ref());
+        let (bsrc, ldb, pstride): (&[f32], usize, usize) = (&packed, NR, (k + k2) * NR);
         // A long K streams B once per task: fewer, taller row blocks then.
         let threads = rayon::current_num_threads();
         let (tasks, mc_max) = if k >= 2048 {
@@ -423,6 +758,7 @@ pub mod avx512 {
                 let i0 = blk * mc;
                 let mcb = cblk.len() / n;
                 let mut ap = vec![0.0f32; KC.min(k) * MR];
+                let mut ap2 = vec![0.0f32; k2 * MR];
                 for p0 in (0..k).step_by(KC) {
                     let kc = KC.min(k - p0);
                     let beta_blk = if p0 == 0 { beta } else { 1.0 };
@@ -440,10 +776,24 @@ pub mod avx512 {
                         } else {
                             (&a[r0 * k + p0..], k, 1)
                         };
+                        // The second product's rows (read in place, or a
+                        // zero-padded copy for a short last panel).
+                        let (a2, rsa2, csa2) = match &extra {
+                            Some(e) if last && rows < MR => {
+                                pack_a(false, m, e.k, e.a, r0, rows, 0, e.k, &mut ap2);
+                                (ap2.as_ptr(), 1, MR)
+                            }
+                            Some(e) if last => (e.a[r0 * e.k..].as_ptr(), e.k, 1),
+                            _ => (std::ptr::null(), 0, 0),
+                        };
                         for jp in 0..panels {
                             let j0 = jp * NR;
                             let cols = NR.min(n - j0);
                             let ep = Epilogue {
+                                k2: if last { k2 } else { 0 },
+                                a2,
+                                rsa2,
+                                csa2,
                                 bias: match bias {
                                     Some(bv) if last => bv[j0..].as_ptr(),
                                     _ => std::ptr::null(),
@@ -451,9 +801,11 @@ pub mod avx512 {
                                 relu: relu && last,
                             };
                             // SAFETY: AVX-512F asserted above; the A panel has MR rows
-                            // of kc depths at these strides inside `a` (or `ap`);
-                            // the B rows p0..p0+kc of this panel have `cols` valid
-                            // floats from this offset; the tile lies inside this C block.
+                            // of kc depths at these strides inside `a` (or `ap`), and
+                            // in the last block A2's MR rows of k2 depths inside
+                            // `e.a` (or `ap2`); the B rows p0..p0+kc (then k..k+k2 in
+                            // the last block) of this panel have `cols` valid floats
+                            // from this offset; the tile lies inside this C block.
                             unsafe {
                                 micro(
                                     kc,
@@ -462,7 +814,7 @@ pub mod avx512 {
                                     csa,
                                     bsrc.as_ptr().add(jp * pstride + p0 * ldb),
                                     ldb,
-                                    cblk.as_mut_ptr().add(ip * MR * n + j0),
+                                    cblk.as_mut_ptr().add(ip * MR * n + j0) as *mut f32,
                                     n,
                                     alpha,
                                     beta_blk,

@@ -1,8 +1,7 @@
 //! LoRA linear `y = x·wᵀ + b + s·(x·A)·B` with `w [out, in]` and `b` frozen,
 //! `A [in, r]`, `B [r, out]`. The backward gives dx, dA, dB and never dW.
 use super::float::Float;
-use super::gemm::gemm;
-use super::linear::linear_forward;
+use super::gemm::{gemm, gemm_new_plus, Plus};
 
 /// Forward: returns `(y [n, dout], xa = x·A [n, r])`.
 #[allow(clippy::too_many_arguments)]
@@ -20,11 +19,20 @@ pub fn lora_forward<F: Float>(
 ) -> (Vec<F>, Vec<F>) {
     assert_eq!(a.len(), din * r, "lora: A must be [in, r]");
     assert_eq!(bm.len(), r * dout, "lora: B must be [r, out]");
-    let mut y = vec![F::ZERO; n * dout];
-    linear_forward(x, w, b, false, n, din, dout, &mut y);
+    if let Some(b) = b {
+        assert_eq!(b.len(), dout, "lora: bias length");
+    }
     let mut xa = vec![F::ZERO; n * r];
     gemm(false, false, n, r, din, F::ONE, x, a, F::ZERO, &mut xa);
-    gemm(false, false, n, dout, r, s, &xa, bm, F::ONE, &mut y);
+    // x·wᵀ and s·(xA)·B in one product (one pass over y), then the bias.
+    let plus = Plus {
+        k: r,
+        a: &xa,
+        b: bm,
+        tb: false,
+        s,
+    };
+    let y = gemm_new_plus(true, n, dout, din, F::ONE, x, w, plus, b, false);
     (y, xa)
 }
 
@@ -59,11 +67,16 @@ pub fn lora_backward<F: Float>(
     gemm(false, true, n, r, dout, s, dy, bm, F::ZERO, &mut dxa);
     let mut da = vec![F::ZERO; din * r];
     gemm(true, false, din, r, n, F::ONE, x, &dxa, F::ZERO, &mut da);
+    // dy·w and dxa·Aᵀ in one product.
     let dx = want_dx.then(|| {
-        let mut dx = vec![F::ZERO; n * din];
-        gemm(false, false, n, din, dout, F::ONE, dy, w, F::ZERO, &mut dx);
-        gemm(false, true, n, din, r, F::ONE, &dxa, a, F::ONE, &mut dx);
-        dx
+        let plus = Plus {
+            k: r,
+            a: &dxa,
+            b: a,
+            tb: true,
+            s: F::ONE,
+        };
+        gemm_new_plus(false, n, din, dout, F::ONE, dy, w, plus, None, false)
     });
     LoraGradsF { dx, da, dbm }
 }

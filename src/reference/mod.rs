@@ -20,6 +20,8 @@ pub mod mlp;
 pub mod ppo_head;
 pub mod prefix;
 pub mod reduce;
+#[cfg(target_arch = "x86_64")]
+pub mod skinny;
 
 pub use backend::{CpuBackend, CpuTensor};
 pub use float::Float;
