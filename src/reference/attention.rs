@@ -8,6 +8,7 @@
 //! A query whose keys are all padding would be NaN in PyTorch; here its
 //! probabilities and context are zero (no real robot has zero limbs, and the
 //! prefix tokens are never masked, so this only guards against NaNs).
+use super::buffers::par_zeros;
 use super::elementwise::{axpy, dot};
 use super::float::Float;
 use rayon::prelude::*;
@@ -33,8 +34,8 @@ pub fn attention_forward<F: Float>(
     assert_eq!(key_mask.len(), b * s, "attention: key_mask length");
     let dh = d / heads;
     let scale = F::ONE / F::from_f64(dh as f64).sqrt();
-    let mut ctx = vec![F::ZERO; b * s * d];
-    let mut probs = vec![F::ZERO; b * heads * s * s];
+    let mut ctx = par_zeros(b * s * d);
+    let mut probs = par_zeros(b * heads * s * s);
     if b == 0 || s == 0 {
         return (ctx, probs);
     }
@@ -110,7 +111,7 @@ pub fn attention_backward<F: Float>(
     assert_eq!(dctx.len(), b * s * d, "attention_backward: dctx length");
     let dh = d / heads;
     let scale = F::ONE / F::from_f64(dh as f64).sqrt();
-    let mut dqkv = vec![F::ZERO; b * s * 3 * d];
+    let mut dqkv = par_zeros(b * s * 3 * d);
     if b == 0 || s == 0 {
         return dqkv;
     }

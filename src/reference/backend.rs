@@ -207,17 +207,7 @@ impl Backend for CpuBackend {
         if let Some(b) = b {
             assert_eq!(b.numel(), dout, "linear: bias must be [out]");
         }
-        let mut y = vec![0.0; n * dout];
-        linear::linear_forward(
-            &x.data,
-            &w.data,
-            b.map(|b| &b.data[..]),
-            relu,
-            n,
-            din,
-            dout,
-            &mut y,
-        );
+        let y = linear::linear_new(&x.data, &w.data, b.map(|b| &b.data[..]), relu, n, din, dout);
         t(y, &with_last(&x.shape, dout))
     }
 

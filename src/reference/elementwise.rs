@@ -1,27 +1,27 @@
 //! Elementwise and layout kernels: add, scale, the heightfield feature
 //! broadcast onto every token, and the mean over real tokens.
+use super::buffers::{par_new, par_zeros};
 use super::float::Float;
 use rayon::prelude::*;
-
-const CHUNK: usize = 1 << 14;
+use std::mem::MaybeUninit;
 
 pub fn add<F: Float>(a: &[F], b: &[F]) -> Vec<F> {
     assert_eq!(a.len(), b.len(), "add: lengths differ");
-    let mut y = vec![F::ZERO; a.len()];
-    y.par_chunks_mut(CHUNK)
-        .zip(a.par_chunks(CHUNK).zip(b.par_chunks(CHUNK)))
-        .for_each(|(o, (x, z))| {
+    // SAFETY: each piece o gets o.len() sums (a and b are as long as y).
+    unsafe {
+        par_new(a.len(), |s, o: &mut [MaybeUninit<F>]| {
+            let (x, z) = (&a[s..s + o.len()], &b[s..s + o.len()]);
             for ((o, &x), &z) in o.iter_mut().zip(x).zip(z) {
-                *o = x + z;
+                o.write(x + z);
             }
-        });
-    y
+        })
+    }
 }
 
 /// `x` by rows of `x.len() / mask.len()`, each times `1 − mask[row]`.
 pub fn mask_rows<F: Float>(x: &[F], mask: &[F]) -> Vec<F> {
     let c = x.len() / mask.len().max(1);
-    let mut y = vec![F::ZERO; x.len()];
+    let mut y = par_zeros(x.len());
     if c == 0 {
         return y;
     }
@@ -38,27 +38,27 @@ pub fn mask_rows<F: Float>(x: &[F], mask: &[F]) -> Vec<F> {
 }
 
 pub fn relu<F: Float>(a: &[F]) -> Vec<F> {
-    let mut y = vec![F::ZERO; a.len()];
-    y.par_chunks_mut(CHUNK)
-        .zip(a.par_chunks(CHUNK))
-        .for_each(|(o, x)| {
+    // SAFETY: each piece o gets o.len() values of a.
+    unsafe {
+        par_new(a.len(), |s, o: &mut [MaybeUninit<F>]| {
+            let x = &a[s..s + o.len()];
             for (o, &x) in o.iter_mut().zip(x) {
-                *o = if x > F::ZERO { x } else { F::ZERO };
+                o.write(if x > F::ZERO { x } else { F::ZERO });
             }
-        });
-    y
+        })
+    }
 }
 
 pub fn scale<F: Float>(a: &[F], s: F) -> Vec<F> {
-    let mut y = vec![F::ZERO; a.len()];
-    y.par_chunks_mut(CHUNK)
-        .zip(a.par_chunks(CHUNK))
-        .for_each(|(o, x)| {
+    // SAFETY: each piece o gets o.len() values of a.
+    unsafe {
+        par_new(a.len(), |st, o: &mut [MaybeUninit<F>]| {
+            let x = &a[st..st + o.len()];
             for (o, &x) in o.iter_mut().zip(x) {
-                *o = x * s;
+                o.write(x * s);
             }
-        });
-    y
+        })
+    }
 }
 
 /// `tok [B, S, d]`, `feat [B, h]` → `[B, S, d + h]`.
@@ -73,7 +73,7 @@ pub fn concat_broadcast<F: Float>(
     assert_eq!(tok.len(), b * s * d, "concat_broadcast: tok length");
     assert_eq!(feat.len(), b * h, "concat_broadcast: feat length");
     let w = d + h;
-    let mut y = vec![F::ZERO; b * s * w];
+    let mut y = par_zeros(b * s * w);
     if w == 0 {
         return y;
     }
@@ -95,7 +95,7 @@ pub fn concat_broadcast_backward<F: Float>(
 ) -> (Vec<F>, Vec<F>) {
     let w = d + h;
     assert_eq!(dy.len(), b * s * w, "concat_broadcast_backward: dy length");
-    let mut dtok = vec![F::ZERO; b * s * d];
+    let mut dtok = par_zeros(b * s * d);
     let mut dfeat = vec![F::ZERO; b * h];
     if d > 0 {
         dtok.par_chunks_mut(d).enumerate().for_each(|(row, o)| {
@@ -164,7 +164,7 @@ pub fn masked_token_mean_backward<F: Float>(
     assert_eq!(dy.len(), b * c, "masked_token_mean_backward: dy length");
     assert_eq!(mask.len(), b * s, "masked_token_mean_backward: mask length");
     let cnt = counts(mask, b, s);
-    let mut dx = vec![F::ZERO; b * s * c];
+    let mut dx = par_zeros(b * s * c);
     if c == 0 {
         return dx;
     }

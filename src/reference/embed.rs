@@ -1,7 +1,8 @@
 //! Limb embedding `y [B, L, d] = ((obs·wᵀ + b)·scale + pos[0:L])·(1 − mask)`,
 //! `obs [B, L, f]`, `w [d, f]`, `pos [P, d]` (P ≥ L), `mask [B, L]` (1 = pad).
+use super::buffers::par_zeros;
 use super::float::Float;
-use super::gemm::gemm;
+use super::gemm::{gemm, gemm_new};
 use super::reduce::{col_sum, col_sum_map};
 use rayon::prelude::*;
 
@@ -27,8 +28,7 @@ pub fn embed_forward<F: Float>(
     );
     assert_eq!(mask.len(), bsz * l, "embed: mask length");
     let n = bsz * l;
-    let mut y = vec![F::ZERO; n * d];
-    gemm(false, true, n, d, f, F::ONE, obs, w, F::ZERO, &mut y);
+    let mut y = gemm_new(false, true, n, d, f, F::ONE, obs, w, None, false);
     if d == 0 {
         return y;
     }
@@ -59,7 +59,7 @@ pub fn embed_backward<F: Float>(
     assert_eq!(mask.len(), n, "embed_backward: mask length");
     assert_eq!(dy.len(), n * d, "embed_backward: dy length");
     // dz = dy·(1 − mask)·scale feeds w and b; dy·(1 − mask) feeds pos.
-    let mut dz = vec![F::ZERO; n * d];
+    let mut dz = par_zeros(n * d);
     if d > 0 {
         dz.par_chunks_mut(d).enumerate().for_each(|(row, o)| {
             let k = (F::ONE - mask[row]) * scale;

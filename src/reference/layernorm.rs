@@ -1,4 +1,5 @@
 //! Layer norm over the last dimension, affine, eps 1e-5 (PyTorch's).
+use super::buffers::par_zeros;
 use super::elementwise::{dot, lane_sum};
 use super::float::Float;
 use super::reduce::col_sum_map;
@@ -18,7 +19,7 @@ pub fn layernorm_forward<F: Float>(
     assert_eq!(x.len(), n * c, "layernorm: x length");
     assert_eq!(gamma.len(), c, "layernorm: gamma length");
     assert_eq!(beta.len(), c, "layernorm: beta length");
-    let mut y = vec![F::ZERO; n * c];
+    let mut y = par_zeros(n * c);
     let mut mean = vec![F::ZERO; n];
     let mut rstd = vec![F::ZERO; n];
     let eps = F::from_f64(LN_EPS);
@@ -67,7 +68,7 @@ pub fn layernorm_backward<F: Float>(
     assert_eq!(mean.len(), n, "layernorm_backward: mean length");
     assert_eq!(rstd.len(), n, "layernorm_backward: rstd length");
     let inv_c = F::ONE / F::from_f64(c as f64);
-    let mut dx = vec![F::ZERO; n * c];
+    let mut dx = par_zeros(n * c);
     dx.par_chunks_mut((ROWS_PER_TASK * c).max(1))
         .enumerate()
         .for_each(|(t, dxc)| {

@@ -1,8 +1,9 @@
 //! Linear layer `y = relu?(x·wᵀ + b)`, `w [out, in]` (PyTorch layout).
+use super::buffers::par_new;
 use super::float::Float;
-use super::gemm::{gemm, gemm_bias_relu};
+use super::gemm::{gemm, gemm_bias_relu, gemm_new};
 use super::reduce::col_sum;
-use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 /// Forward: `y [n, dout] = relu?(x [n, din] · w [dout, din]ᵀ + b)`.
 #[allow(clippy::too_many_arguments)]
@@ -22,25 +23,40 @@ pub fn linear_forward<F: Float>(
     gemm_bias_relu(false, true, n, dout, din, F::ONE, x, w, F::ZERO, y, b, relu);
 }
 
+/// A fresh `y [n, dout] = relu?(x [n, din] · w [dout, din]ᵀ + b)`.
+#[allow(clippy::too_many_arguments)]
+pub fn linear_new<F: Float>(
+    x: &[F],
+    w: &[F],
+    b: Option<&[F]>,
+    relu: bool,
+    n: usize,
+    din: usize,
+    dout: usize,
+) -> Vec<F> {
+    if let Some(b) = b {
+        assert_eq!(b.len(), dout, "linear: bias length");
+    }
+    gemm_new(false, true, n, dout, din, F::ONE, x, w, b, relu)
+}
+
 /// `dz = dy · 1[y > 0]` (the ReLU's gradient given its output).
 pub fn relu_backward<F: Float>(y: &[F], dy: &[F]) -> Vec<F> {
     assert_eq!(y.len(), dy.len(), "relu_backward: lengths");
-    // Both loads before the select, over equal-length chunks, so LLVM
+    // Both loads before the select, over equal-length slices, so LLVM
     // vectorises it (a load of dy only under the branch compiled to a
     // scalar branch per element).
-    let mut dz = vec![F::ZERO; dy.len()];
-    dz.par_chunks_mut(1 << 14)
-        .zip(dy.par_chunks(1 << 14))
-        .zip(y.par_chunks(1 << 14))
-        .for_each(|((o, g), yy)| {
+    // SAFETY: each piece o gets o.len() values.
+    unsafe {
+        par_new(dy.len(), |s, o: &mut [MaybeUninit<F>]| {
             let n = o.len();
-            let (g, yy) = (&g[..n], &yy[..n]);
+            let (g, yy) = (&dy[s..s + n], &y[s..s + n]);
             for i in 0..n {
                 let (gi, yi) = (g[i], yy[i]);
-                o[i] = if yi > F::ZERO { gi } else { F::ZERO };
+                o[i].write(if yi > F::ZERO { gi } else { F::ZERO });
             }
-        });
-    dz
+        })
+    }
 }
 
 /// What a linear backward returns: `dx [n, din]`, `dw [dout, din]`, `db [dout]`.
@@ -75,11 +91,7 @@ pub fn linear_backward<F: Float>(
     } else {
         dy
     };
-    let dx = want_dx.then(|| {
-        let mut dx = vec![F::ZERO; n * din];
-        gemm(false, false, n, din, dout, F::ONE, dz, w, F::ZERO, &mut dx);
-        dx
-    });
+    let dx = want_dx.then(|| gemm_new(false, false, n, din, dout, F::ONE, dz, w, None, false));
     let dw = want_dw.then(|| {
         let mut dw = vec![F::ZERO; dout * din];
         gemm(true, false, dout, din, n, F::ONE, dz, x, F::ZERO, &mut dw);

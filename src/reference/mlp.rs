@@ -1,6 +1,6 @@
 //! Transformer feed-forward: `h = relu(x·w1ᵀ + b1)`, `y = h·w2ᵀ + b2`.
 use super::float::Float;
-use super::linear::{linear_backward, linear_forward};
+use super::linear::{linear_backward, linear_new};
 
 /// Returns `(y [n, dout], h [n, hidden])` (h after the ReLU).
 #[allow(clippy::too_many_arguments)]
@@ -15,10 +15,8 @@ pub fn mlp_forward<F: Float>(
     hidden: usize,
     dout: usize,
 ) -> (Vec<F>, Vec<F>) {
-    let mut h = vec![F::ZERO; n * hidden];
-    linear_forward(x, w1, Some(b1), true, n, din, hidden, &mut h);
-    let mut y = vec![F::ZERO; n * dout];
-    linear_forward(&h, w2, Some(b2), false, n, hidden, dout, &mut y);
+    let h = linear_new(x, w1, Some(b1), true, n, din, hidden);
+    let y = linear_new(&h, w2, Some(b2), false, n, hidden, dout);
     (y, h)
 }
 

@@ -9,6 +9,7 @@
 pub mod adam;
 pub mod attention;
 pub mod backend;
+pub mod buffers;
 pub mod elementwise;
 pub mod embed;
 pub mod float;

@@ -1,4 +1,5 @@
 //! Prefix tokens: `p [m, d]`, shared by the batch, placed before `x [B, L, d]`.
+use super::buffers::par_zeros;
 use super::float::Float;
 use rayon::prelude::*;
 
@@ -6,7 +7,7 @@ use rayon::prelude::*;
 pub fn prefix_concat<F: Float>(p: &[F], x: &[F], m: usize, b: usize, l: usize, d: usize) -> Vec<F> {
     assert_eq!(p.len(), m * d, "prefix_concat: p length");
     assert_eq!(x.len(), b * l * d, "prefix_concat: x length");
-    let mut y = vec![F::ZERO; b * (m + l) * d];
+    let mut y = par_zeros(b * (m + l) * d);
     if (m + l) * d == 0 {
         return y;
     }
@@ -40,7 +41,7 @@ pub fn prefix_concat_backward<F: Float>(
             }
         }
     });
-    let mut dx = vec![F::ZERO; b * l * d];
+    let mut dx = par_zeros(b * l * d);
     if l * d > 0 {
         dx.par_chunks_mut(l * d).enumerate().for_each(|(bi, o)| {
             o.copy_from_slice(&dy[bi * t * d + m * d..(bi + 1) * t * d]);
