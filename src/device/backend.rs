@@ -171,6 +171,11 @@ pub trait Backend {
     fn mask_rows(&self, x: &Self::Tensor, mask: &Self::Tensor) -> Self::Tensor;
     /// Same data, new shape (same numel). May copy.
     fn reshape(&self, a: &Self::Tensor, shape: &[usize]) -> Self::Tensor;
+    /// `reshape` of a tensor the caller gives up: a backend that owns its
+    /// data moves it instead of copying.
+    fn reshape_owned(&self, a: Self::Tensor, shape: &[usize]) -> Self::Tensor {
+        self.reshape(&a, shape)
+    }
     /// Concatenate `tok [B, S, d]` with `feat [B, h]` broadcast to every token:
     /// `[B, S, d + h]` (the heightfield encoding joins every limb token).
     fn concat_broadcast(&self, tok: &Self::Tensor, feat: &Self::Tensor) -> Self::Tensor;

@@ -263,11 +263,9 @@ impl EncoderLayer {
         let p = |id: ParamId| store.get(id);
         let (ln1, ln1_s) = b.layernorm(&x, p(self.norm1.0), p(self.norm1.1));
         let (qkv2, xa_in) = self.linear_fwd(b, store, Op::InProj, &ln1, false);
-        let qkv = b.reshape(&qkv2, &[bsz, seq, 3 * d]);
-        drop(qkv2);
+        let qkv = b.reshape_owned(qkv2, &[bsz, seq, 3 * d]);
         let (ctx3, probs) = b.attention(&qkv, mask, self.heads);
-        let ctx = b.reshape(&ctx3, &[bsz * seq, d]);
-        drop(ctx3);
+        let ctx = b.reshape_owned(ctx3, &[bsz * seq, d]);
         let (attn, xa_out) = self.linear_fwd(b, store, Op::OutProj, &ctx, false);
         let x1 = b.add(&x, &attn);
         drop(attn);
@@ -412,12 +410,10 @@ impl EncoderLayer {
                 grads,
             );
             if let Some(dctx) = dctx {
-                let dctx3 = b.reshape(&dctx, &[bsz, seq, d]);
-                drop(dctx);
+                let dctx3 = b.reshape_owned(dctx, &[bsz, seq, d]);
                 let dqkv3 = b.attention_backward(&s.qkv, &s.probs, &dctx3, self.heads);
                 drop(dctx3);
-                let dqkv = b.reshape(&dqkv3, &[bsz * seq, 3 * d]);
-                drop(dqkv3);
+                let dqkv = b.reshape_owned(dqkv3, &[bsz * seq, 3 * d]);
                 let dln1 = self.linear_bwd(
                     b,
                     store,

@@ -159,8 +159,7 @@ impl TransformerNet {
         let obs = adapted.as_ref().unwrap_or(inp.obs);
         let tok = self.embed.forward(b, store, obs, inp.mask);
         drop(adapted);
-        let mut x = b.reshape(&tok, &[bsz * seq, self.d]);
-        drop(tok);
+        let mut x = b.reshape_owned(tok, &[bsz * seq, self.d]);
         // With prefix tokens, layers from K on see m + S tokens, the first m never masked.
         let mut cur_seq = seq;
         let ext_mask = self.prefix.as_ref().map(|p| {
@@ -187,9 +186,9 @@ impl TransformerNet {
         }
         if cur_seq != seq {
             // The decoders read the limb positions only.
-            let x3 = b.reshape(&x, &[bsz, cur_seq, self.d]);
+            let x3 = b.reshape_owned(x, &[bsz, cur_seq, self.d]);
             let (_, limbs) = b.prefix_concat_backward(&x3, cur_seq - seq);
-            x = b.reshape(&limbs, &[bsz * seq, self.d]);
+            x = b.reshape_owned(limbs, &[bsz * seq, self.d]);
         }
         let mut hf_saved = None;
         let dec_in = match (&self.hfield, inp.hfield) {
@@ -198,7 +197,7 @@ impl TransformerNet {
                 let x3 = b.reshape(&x, &[bsz, seq, self.d]);
                 let cat = b.concat_broadcast(&x3, &feat);
                 hf_saved = s;
-                b.reshape(&cat, &[bsz * seq, self.d + enc.out_dim])
+                b.reshape_owned(cat, &[bsz * seq, self.d + enc.out_dim])
             }
             (Some(_), None) => panic!("{}: this model needs a heightfield input", self.name),
             (None, _) => x,
@@ -277,7 +276,7 @@ impl TransformerNet {
                 if !below[n] {
                     return;
                 }
-                b.reshape(&dtok, &[bsz * seq, self.d])
+                b.reshape_owned(dtok, &[bsz * seq, self.d])
             }
             None => ddec,
         };
@@ -285,10 +284,10 @@ impl TransformerNet {
         let k0 = self.prefix.as_ref().map_or(n, |p| p.layer);
         if m > 0 {
             // The decoders read the limb positions: the prefix outputs get zero.
-            let d3 = b.reshape(&dx, &[bsz, seq, self.d]);
+            let d3 = b.reshape_owned(dx, &[bsz, seq, self.d]);
             let z = b.zeros(&[m, self.d]);
             let full = b.prefix_concat(&z, &d3);
-            dx = b.reshape(&full, &[bsz * (seq + m), self.d]);
+            dx = b.reshape_owned(full, &[bsz * (seq + m), self.d]);
         }
         for i in (0..n).rev() {
             if !below[i + 1] {
@@ -309,16 +308,16 @@ impl TransformerNet {
                     // i−1's output, which therefore get no gradient.
                     let z = b.zeros(&[m, self.d]);
                     let full = b.prefix_concat(&z, &drest);
-                    b.reshape(&full, &[bsz * (seq + m), self.d])
+                    b.reshape_owned(full, &[bsz * (seq + m), self.d])
                 } else {
-                    b.reshape(&drest, &[bsz * seq, self.d])
+                    b.reshape_owned(drest, &[bsz * seq, self.d])
                 };
             }
         }
         if !below[0] {
             return;
         }
-        let dtok = b.reshape(&dx, &[bsz, seq, self.d]);
+        let dtok = b.reshape_owned(dx, &[bsz, seq, self.d]);
         let obs = match &saved.adapter {
             Some((y, _)) => b.reshape(y, &[bsz, seq, f]),
             None => b.reshape(inp.obs, &[bsz, seq, f]),
@@ -373,5 +372,5 @@ fn prefix_in<B: Backend>(
     };
     let l = limbs.shape()[1];
     let y = b.prefix_concat(p, &limbs);
-    b.reshape(&y, &[bsz * (m + l), d])
+    b.reshape_owned(y, &[bsz * (m + l), d])
 }

@@ -147,6 +147,15 @@ impl Backend for CpuBackend {
         );
         t(a.data.clone(), shape)
     }
+    fn reshape_owned(&self, a: CpuTensor, shape: &[usize]) -> CpuTensor {
+        assert_eq!(
+            a.numel(),
+            shape.iter().product::<usize>(),
+            "reshape: {:?} -> {shape:?}",
+            a.shape
+        );
+        t(a.data, shape)
+    }
     fn concat_broadcast(&self, tok: &CpuTensor, feat: &CpuTensor) -> CpuTensor {
         let (b, s, d) = dims3(tok, "concat_broadcast tok");
         assert_eq!(feat.shape.len(), 2, "concat_broadcast: feat must be [B, h]");
