@@ -147,6 +147,15 @@ impl Backend for CpuBackend {
         );
         t(a.data.clone(), shape)
     }
+    fn reshape_owned(&self, a: CpuTensor, shape: &[usize]) -> CpuTensor {
+        assert_eq!(
+            a.numel(),
+            shape.iter().product::<usize>(),
+            "reshape: {:?} -> {shape:?}",
+            a.shape
+        );
+        t(a.data, shape)
+    }
     fn concat_broadcast(&self, tok: &CpuTensor, feat: &CpuTensor) -> CpuTensor {
         let (b, s, d) = dims3(tok, "concat_broadcast tok");
         assert_eq!(feat.shape.len(), 2, "concat_broadcast: feat must be [B, h]");
@@ -207,17 +216,7 @@ impl Backend for CpuBackend {
         if let Some(b) = b {
             assert_eq!(b.numel(), dout, "linear: bias must be [out]");
         }
-        let mut y = vec![0.0; n * dout];
-        linear::linear_forward(
-            &x.data,
-            &w.data,
-            b.map(|b| &b.data[..]),
-            relu,
-            n,
-            din,
-            dout,
-            &mut y,
-        );
+        let y = linear::linear_new(&x.data, &w.data, b.map(|b| &b.data[..]), relu, n, din, dout);
         t(y, &with_last(&x.shape, dout))
     }
 

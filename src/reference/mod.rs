@@ -9,6 +9,7 @@
 pub mod adam;
 pub mod attention;
 pub mod backend;
+pub mod buffers;
 pub mod elementwise;
 pub mod embed;
 pub mod float;
@@ -20,6 +21,8 @@ pub mod mlp;
 pub mod ppo_head;
 pub mod prefix;
 pub mod reduce;
+#[cfg(target_arch = "x86_64")]
+pub mod skinny;
 
 pub use backend::{CpuBackend, CpuTensor};
 pub use float::Float;
