@@ -51,18 +51,7 @@ pub fn gemm_bias_relu<F: Float>(
     bias: Option<&[F]>,
     relu: bool,
 ) {
-    assert_eq!(
-        a.len(),
-        m * k,
-        "gemm: A has {} values, want {m}x{k}",
-        a.len()
-    );
-    assert_eq!(
-        b.len(),
-        k * n,
-        "gemm: B has {} values, want {k}x{n}",
-        b.len()
-    );
+    check_ab(m, n, k, a, b);
     assert_eq!(
         c.len(),
         m * n,
@@ -82,13 +71,10 @@ pub fn gemm_bias_relu<F: Float>(
     }
     #[cfg(target_arch = "x86_64")]
     if k > 0 && use_avx512::<F>(ta, m, n) {
-        // SAFETY: F is f32 (checked by TypeId in use_avx512), so the casts
-        // only rename the element type.
-        let cast =
-            |s: &[F]| unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) };
+        let cast = as_f32::<F>;
         let (a32, b32) = (cast(a), cast(b));
         let bias32 = bias.map(cast);
-        let c32 = unsafe { std::slice::from_raw_parts_mut(c.as_mut_ptr() as *mut f32, c.len()) };
+        let c32 = as_f32_mut(c);
         let to32 = |v: F| v.to_f64() as f32;
         avx512::sgemm_bias_relu(
             ta,
@@ -113,11 +99,8 @@ pub fn gemm_bias_relu<F: Float>(
     } else if use_skinny::<F>(ta, tb, m, n) {
         #[cfg(target_arch = "x86_64")]
         {
-            // SAFETY: F is f32 (checked by TypeId in use_skinny).
-            let cast =
-                |s: &[F]| unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) };
-            let c32 =
-                unsafe { std::slice::from_raw_parts_mut(c.as_mut_ptr() as *mut f32, c.len()) };
+            let cast = as_f32::<F>;
+            let c32 = as_f32_mut(c);
             let to32 = |v: F| v.to_f64() as f32;
             super::skinny::sgemm(
                 ta,
@@ -176,22 +159,8 @@ pub fn gemm_new<F: Float>(
 ) -> Vec<F> {
     #[cfg(target_arch = "x86_64")]
     if m > 0 && n > 0 && k > 0 && use_avx512::<F>(ta, m, n) {
-        assert_eq!(
-            a.len(),
-            m * k,
-            "gemm: A has {} values, want {m}x{k}",
-            a.len()
-        );
-        assert_eq!(
-            b.len(),
-            k * n,
-            "gemm: B has {} values, want {k}x{n}",
-            b.len()
-        );
-        // SAFETY: F is f32 (checked by TypeId in use_avx512), so the casts
-        // and the Vec's reinterpretation only rename the element type.
-        let cast =
-            |s: &[F]| unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) };
+        check_ab(m, n, k, a, b);
+        let cast = as_f32::<F>;
         let c = avx512::sgemm_new(
             ta,
             tb,
@@ -204,8 +173,7 @@ pub fn gemm_new<F: Float>(
             bias.map(cast),
             relu,
         );
-        let mut c = std::mem::ManuallyDrop::new(c);
-        return unsafe { Vec::from_raw_parts(c.as_mut_ptr() as *mut F, c.len(), c.capacity()) };
+        return vec_from_f32(c);
     }
     let mut c = vec![F::ZERO; m * n];
     gemm_bias_relu(ta, tb, m, n, k, alpha, a, b, F::ZERO, &mut c, bias, relu);
@@ -242,22 +210,8 @@ pub fn gemm_new_plus<F: Float>(
 ) -> Vec<F> {
     #[cfg(target_arch = "x86_64")]
     if m > 0 && n > 0 && k > 0 && use_avx512::<F>(false, m, n) {
-        assert_eq!(
-            a.len(),
-            m * k,
-            "gemm: A has {} values, want {m}x{k}",
-            a.len()
-        );
-        assert_eq!(
-            b.len(),
-            k * n,
-            "gemm: B has {} values, want {k}x{n}",
-            b.len()
-        );
-        // SAFETY: F is f32 (checked by TypeId in use_avx512), so the casts
-        // and the Vec's reinterpretation only rename the element type.
-        let cast =
-            |s: &[F]| unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) };
+        check_ab(m, n, k, a, b);
+        let cast = as_f32::<F>;
         let extra = avx512::Extra {
             k: plus.k,
             a: cast(plus.a),
@@ -278,8 +232,7 @@ pub fn gemm_new_plus<F: Float>(
             bias.map(cast),
             relu,
         );
-        let mut c = std::mem::ManuallyDrop::new(c);
-        return unsafe { Vec::from_raw_parts(c.as_mut_ptr() as *mut F, c.len(), c.capacity()) };
+        return vec_from_f32(c);
     }
     let mut c = vec![F::ZERO; m * n];
     gemm(false, tb, m, n, k, alpha, a, b, F::ZERO, &mut c);
@@ -299,6 +252,46 @@ pub fn gemm_new_plus<F: Float>(
         add_bias_relu(&mut c, n, bias, relu);
     }
     c
+}
+
+/// Asserts that A `[m, k]` and B `[k, n]` hold the values their shapes say.
+fn check_ab<F>(m: usize, n: usize, k: usize, a: &[F], b: &[F]) {
+    assert_eq!(
+        a.len(),
+        m * k,
+        "gemm: A has {} values, want {m}x{k}",
+        a.len()
+    );
+    assert_eq!(
+        b.len(),
+        k * n,
+        "gemm: B has {} values, want {k}x{n}",
+        b.len()
+    );
+}
+
+/// The f32 paths' renames of the element type, for an F that is f32 (the
+/// paths are chosen by TypeId, and each rename checks it again).
+#[cfg(target_arch = "x86_64")]
+fn as_f32<F: Float>(s: &[F]) -> &[f32] {
+    assert_eq!(std::any::TypeId::of::<F>(), std::any::TypeId::of::<f32>());
+    // SAFETY: F is f32.
+    unsafe { std::slice::from_raw_parts(s.as_ptr() as *const f32, s.len()) }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn as_f32_mut<F: Float>(s: &mut [F]) -> &mut [f32] {
+    assert_eq!(std::any::TypeId::of::<F>(), std::any::TypeId::of::<f32>());
+    // SAFETY: F is f32.
+    unsafe { std::slice::from_raw_parts_mut(s.as_mut_ptr() as *mut f32, s.len()) }
+}
+
+#[cfg(target_arch = "x86_64")]
+fn vec_from_f32<F: Float>(v: Vec<f32>) -> Vec<F> {
+    assert_eq!(std::any::TypeId::of::<F>(), std::any::TypeId::of::<f32>());
+    let mut v = std::mem::ManuallyDrop::new(v);
+    // SAFETY: F is f32, so the allocation's layout is the same.
+    unsafe { Vec::from_raw_parts(v.as_mut_ptr() as *mut F, v.len(), v.capacity()) }
 }
 
 /// The portable path: matrixmultiply's sgemm/dgemm over strided views
