@@ -124,7 +124,7 @@ fn every_solver_and_contact_setting_changes_a_trajectory() {
     }
 }
 
-/// A torso and one limb on a ±30° hinge at full gear 300, in the air.
+/// A torso and one limb on a ±30° hinge at full gear 100, in the air.
 const ONE_LIMB: &str = r#"<mujoco model="unimal">
   <compiler angle="degree"/>
   <option timestep=".005"><flag filterparent="disable"/></option>
