@@ -2,7 +2,9 @@
 //! the paper's size (d 128, 5 layers, 2 heads, FF 1024): one update
 //! minibatch (5120 samples) and one rollout forward, with the method's
 //! trainable count and Adam's state. `--all` times every method of the
-//! README's table in one process, e2e first, with each ratio to e2e.
+//! README's table in one process, e2e first, with each ratio to e2e; a
+//! prefix that more than doubles the tokens the layers see is timed at a
+//! smaller batch (`all_batch`), so that the table fits where e2e does.
 
 use super::bench_train::{bench_method, BenchTrainArgs};
 use crate::peft::spec::LoraGroup;
@@ -33,6 +35,8 @@ pub struct MethodBench {
     pub rollout_samples_per_s: f64,
     pub optimizer_state_bytes: usize,
     pub device: String,
+    /// The update minibatch it was timed at.
+    pub batch: usize,
     /// update_samples_per_s over e2e's in the same run (with --all).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub update_vs_e2e: Option<f64>,
@@ -81,15 +85,37 @@ fn one(a: &BenchTrainArgs, spec: &MethodSpec) -> Result<MethodBench> {
         rollout_samples_per_s: r.rollout_samples_per_s,
         optimizer_state_bytes: c.optimizer_state_bytes,
         device: r.device,
+        batch: a.batch,
         update_vs_e2e: None,
     })
 }
 
+/// `--all`'s batch for one method. Prefix tokens at layer K lengthen the
+/// sequences of layers K.. from S (max_limbs) to S + M, and every token's
+/// activations are kept for the backward; where that more than doubles the
+/// tokens summed over the layers (50 tokens at layer 0: 62 instead of 12,
+/// ~30 GB at batch 5120), the batch shrinks so the token count stays e2e's.
+/// Per-sample rates barely depend on the batch at these sizes
+/// (docs/PEFT.md), and the row names its batch.
+pub fn all_batch(spec: &MethodSpec, batch: usize, max_limbs: usize, n_layers: usize) -> usize {
+    if spec.method != Method::Prefix || n_layers == 0 {
+        return batch;
+    }
+    let layers_with = n_layers.saturating_sub(spec.prefix_layer) as f64;
+    let extra = spec.prefix_tokens as f64 * layers_with / (n_layers as f64 * max_limbs as f64);
+    if extra <= 1.0 {
+        return batch;
+    }
+    let per_seq = (max_limbs + spec.prefix_tokens) as f64 / max_limbs as f64;
+    ((batch as f64 / per_seq).floor() as usize).max(1)
+}
+
 pub fn run(a: &BenchFinetuneArgs) -> Result<()> {
-    let n_layers = match &a.common.config {
-        Some(p) => super::config::Config::load(p)?.model.layers,
-        None => crate::model::ModelConfig::default().layers,
+    let model = match &a.common.config {
+        Some(p) => super::config::Config::load(p)?.model,
+        None => crate::model::ModelConfig::default(),
     };
+    let n_layers = model.layers;
     let specs = match (a.all, a.method) {
         (true, None) => table_methods(n_layers)?,
         (false, Some(m)) => vec![a.options.resolve(m, n_layers)?],
@@ -100,7 +126,11 @@ pub fn run(a: &BenchFinetuneArgs) -> Result<()> {
     let mut rows = Vec::new();
     for s in &specs {
         bar.set_message(s.method.name());
-        rows.push(one(&a.common, s)?);
+        let mut common = a.common.clone();
+        if a.all {
+            common.batch = all_batch(s, a.common.batch, model.max_limbs, n_layers);
+        }
+        rows.push(one(&common, s)?);
         bar.inc(1);
     }
     bar.finish_and_clear();
@@ -119,16 +149,25 @@ pub fn run(a: &BenchFinetuneArgs) -> Result<()> {
         return Ok(());
     }
     println!(
-        "{:<10} {:<40} {:>10} {:>9} {:>10} {:>8} {:>10} {:>12}",
-        "method", "options", "trainable", "ratio", "update/s", "vs e2e", "rollout/s", "adam bytes"
+        "{:<10} {:<40} {:>10} {:>9} {:>6} {:>10} {:>8} {:>10} {:>12}",
+        "method",
+        "options",
+        "trainable",
+        "ratio",
+        "batch",
+        "update/s",
+        "vs e2e",
+        "rollout/s",
+        "adam bytes"
     );
     for r in &rows {
         println!(
-            "{:<10} {:<40} {:>10} {:>9.5} {:>10.1} {:>8} {:>10.1} {:>12}",
+            "{:<10} {:<40} {:>10} {:>9.5} {:>6} {:>10.1} {:>8} {:>10.1} {:>12}",
             r.method,
             r.options.to_string(),
             r.trainable_params,
             r.trainable_ratio,
+            r.batch,
             r.update_samples_per_s,
             r.update_vs_e2e.map_or("-".into(), |x| format!("{x:.2}x")),
             r.rollout_samples_per_s,
@@ -137,4 +176,32 @@ pub fn run(a: &BenchFinetuneArgs) -> Result<()> {
     }
     println!("device: {}", rows[0].device);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn prefix(tokens: usize, layer: usize) -> MethodSpec {
+        MethodOptions {
+            prefix_tokens: Some(tokens),
+            prefix_layer: Some(layer),
+            ..MethodOptions::default()
+        }
+        .resolve(Method::Prefix, 5)
+        .unwrap()
+    }
+
+    #[test]
+    fn only_prefixes_that_more_than_double_the_tokens_shrink_the_batch() {
+        // 50 at layer 0: 62 tokens instead of 12 everywhere.
+        assert_eq!(all_batch(&prefix(50, 0), 5120, 12, 5), 5120 * 12 / 62);
+        // 10 at layer 4: one layer of five sees 22: 1.17x the tokens.
+        assert_eq!(all_batch(&prefix(10, 4), 5120, 12, 5), 5120);
+        // 12 at layer 0 exactly doubles them: kept.
+        assert_eq!(all_batch(&prefix(12, 0), 5120, 12, 5), 5120);
+        let e2e = MethodOptions::default().resolve(Method::E2e, 5).unwrap();
+        assert_eq!(all_batch(&e2e, 5120, 12, 5), 5120);
+        assert_eq!(all_batch(&prefix(50, 0), 3, 12, 5), 1);
+    }
 }
