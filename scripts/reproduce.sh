@@ -25,12 +25,15 @@ if [ "$B" = target/release/morphadapt ] && [ ! -x "$B" ]; then
 fi
 
 # A base run: trains, or resumes an interrupted one, or leaves a finished one.
-base() {  # config seed out
-  if [ -f "$3/checkpoints/final.safetensors" ]; then return; fi
-  if [ -d "$3" ]; then
-    "$B" pretrain --out "$3" --resume
+# Finetuning runs adapt in the physics their base was trained in.
+base() {  # config seed out [pretrain flags...]
+  local cfg="$1" seed="$2" out="$3"
+  shift 3
+  if [ -f "$out/checkpoints/final.safetensors" ]; then return; fi
+  if [ -d "$out" ]; then
+    "$B" pretrain --out "$out" --resume
   else
-    "$B" pretrain --config "$1" --seed "$2" --robots "$SHARED/unimal/train" --out "$3"
+    "$B" pretrain --config "$cfg" --seed "$seed" --robots "$SHARED/unimal/train" --out "$out" "$@"
   fi
 }
 
@@ -43,7 +46,8 @@ testset() {  # out
 
 case "$name" in
   quick)
-    for s in 1 2; do base configs/quick/flat.toml "$s" "runs/quick/bases/s$s"; done
+    # committed with the `fast` physics: named, so a new default keeps them
+    for s in 1 2; do base configs/quick/flat.toml "$s" "runs/quick/bases/s$s" --physics fast; done
     testset runs/quick/testset
     ;;
   *)

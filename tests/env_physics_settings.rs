@@ -287,3 +287,31 @@ fn max_friction_rule_takes_the_larger_coefficient() {
         "average {avg}"
     );
 }
+
+/// A `[physics]` section that names nothing is `fast` (docs/FIDELITY.md:
+/// no measured setting keeps more of a trained policy's return in MuJoCo),
+/// and `fast` spelled out with the candidate's three overrides (2 substeps,
+/// soft limits at 30 Hz) steps differently.
+#[test]
+fn default_profile_is_fast() {
+    use morphadapt::sim::physics_config::PhysicsConfig;
+    let t = generated_robot();
+    let parse = |text: &str| -> PhysicsParams {
+        let c: PhysicsConfig = toml::from_str(text).unwrap();
+        c.validate().unwrap();
+        c.params()
+    };
+    let default = parse("");
+    assert_eq!(default, PhysicsParams::default());
+    assert_eq!(default, parse("profile = \"fast\"\n"));
+    let candidate = parse(
+        "profile = \"fast\"\nsubsteps = 2\njoint_limits = \"soft\"\nlimit_frequency = 30.0\n",
+    );
+    let steps = 60;
+    let d = trajectory(&t, default, steps);
+    assert_eq!(
+        max_diff(&d, &trajectory(&t, PhysicsParams::fast(), steps)),
+        0.0
+    );
+    assert!(max_diff(&d, &trajectory(&t, candidate, steps)) > 1e-4);
+}
