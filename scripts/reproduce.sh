@@ -3,7 +3,7 @@
 # (bases, test robots) with fixed seeds, plans the sweep into docs/results/NAME
 # (or picks up the committed plan there), runs what is missing, and writes the
 # report. Re-running it resumes: finished runs are skipped.
-#   scripts/reproduce.sh quick [--jobs N]
+#   scripts/reproduce.sh quick|repro-flat [--jobs N]
 # Environment: MORPHADAPT (default target/release/morphadapt, built when
 # missing), SHARED (default ../shared).
 set -euo pipefail
@@ -50,8 +50,24 @@ case "$name" in
     for s in 1 2; do base configs/quick/flat.toml "$s" "runs/quick/bases/s$s" --physics fast; done
     testset runs/quick/testset
     ;;
+  repro-flat)
+    # the shipped bases (trained, resumed or left as committed), the test
+    # set, and each base's prefix tokens pretrained at layers 0 and 2
+    for s in 1 2 3; do BIN="$B" SHARED="$SHARED" scripts/train_base.sh "$s"; done
+    testset runs/testset
+    for s in 1 2 3; do
+      for k in 0 2; do
+        out="runs/prefixes/repro-flat-L$k-s$s"
+        if [ -f "$out/adapter/final/adapter_config.json" ]; then continue; fi
+        if [ -d "$out" ]; then "$B" pretrain --out "$out" --resume; continue; fi
+        "$B" pretrain --base "assets/bases/flat-s$s/base.safetensors" --method prefix \
+          --prefix-tokens 10 --prefix-layer "$k" --robots "$SHARED/unimal/train" \
+          --config configs/bases/flat.toml --iterations 50 --out "$out"
+      done
+    done
+    ;;
   *)
-    echo "usage: scripts/reproduce.sh quick [--jobs N]" >&2
+    echo "usage: scripts/reproduce.sh quick|repro-flat [--jobs N]" >&2
     exit 1
     ;;
 esac

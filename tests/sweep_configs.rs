@@ -187,3 +187,47 @@ fn paper_prefix_ablation_is_layer_by_init() {
     assert_eq!(cells, want);
     assert!(Path::new(&spec.path).exists());
 }
+
+#[test]
+fn repro_spec_is_the_papers_groups_and_ablations_at_three_layers() {
+    let groups = [
+        "Zero Shot",
+        "Scratch",
+        "Full Model",
+        "Layer 2",
+        "Lora",
+        "Decoder Only",
+        "Embedding",
+        "Input Adapter",
+        "Prefix",
+    ];
+    check("repro-flat", 17 * 6 * 3, 6, 3, &groups);
+    let spec = Spec::load(&stage("repro-flat")).unwrap();
+    let prefix: BTreeSet<(u64, u64, String)> = spec
+        .methods
+        .iter()
+        .filter(|m| m.method == "prefix")
+        .map(|m| {
+            let o = &m.options;
+            (
+                o["prefix_tokens"].as_u64().unwrap(),
+                o["prefix_layer"].as_u64().unwrap(),
+                o["prefix_init"].as_str().unwrap().to_string(),
+            )
+        })
+        .collect();
+    let mut want: BTreeSet<(u64, u64, String)> = [0, 2]
+        .into_iter()
+        .flat_map(|l| ["zero", "normal", "pretrained"].map(|i| (10, l, i.to_string())))
+        .collect();
+    want.insert((1, 2, "normal".into()));
+    want.insert((50, 2, "normal".into()));
+    assert_eq!(prefix, want);
+    let lora: BTreeSet<String> = spec
+        .methods
+        .iter()
+        .filter(|m| m.method == "lora")
+        .map(|m| m.options["lora_targets"].to_string())
+        .collect();
+    assert_eq!(lora.len(), 2, "LoRA attn vs mlp: {lora:?}");
+}
