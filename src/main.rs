@@ -39,7 +39,7 @@ enum Cmd {
     Adapter(peft::cli::AdapterCmd),
     /// Evaluate a checkpoint or run on robots.
     Eval(exp::cli::EvalArgs),
-    /// The main job: train the quick config end to end and print the evaluation.
+    /// The main job: a pretrained base adapted to a robot it has never seen (zero-shot, then four methods).
     Demo(exp::cli::DemoArgs),
     /// Statistics of the study: compare two samples, aggregate methods (rliable).
     #[command(subcommand)]
