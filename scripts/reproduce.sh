@@ -24,9 +24,10 @@ if [ "$B" = target/release/morphadapt ] && [ ! -x "$B" ]; then
   cargo build --release --locked
 fi
 
-# A base run: trains, or resumes an interrupted one, or leaves a finished one.
-# Finetuning runs adapt in the physics their base was trained in.
-base() {  # config seed out [pretrain flags...]
+# A pretrain run (a base, or prefix tokens over a frozen base): trains, or
+# resumes an interrupted one, or leaves a finished one. Finetuning runs
+# adapt in the physics their base was trained in.
+pretrain_run() {  # config seed out [pretrain flags...]
   local cfg="$1" seed="$2" out="$3"
   shift 3
   if [ -f "$out/checkpoints/final.safetensors" ]; then return; fi
@@ -47,7 +48,7 @@ testset() {  # out
 case "$name" in
   quick)
     # committed with the `fast` physics: named, so a new default keeps them
-    for s in 1 2; do base configs/quick/flat.toml "$s" "runs/quick/bases/s$s" --physics fast; done
+    for s in 1 2; do pretrain_run configs/quick/flat.toml "$s" "runs/quick/bases/s$s" --physics fast; done
     testset runs/quick/testset
     ;;
   repro-flat)
@@ -57,12 +58,9 @@ case "$name" in
     testset runs/testset
     for s in 1 2 3; do
       for k in 0 2; do
-        out="runs/prefixes/repro-flat-L$k-s$s"
-        if [ -f "$out/adapter/final/adapter_config.json" ]; then continue; fi
-        if [ -d "$out" ]; then "$B" pretrain --out "$out" --resume; continue; fi
-        "$B" pretrain --base "assets/bases/flat-s$s/base.safetensors" --method prefix \
-          --prefix-tokens 10 --prefix-layer "$k" --robots "$SHARED/unimal/train" \
-          --config configs/bases/flat.toml --iterations 50 --out "$out"
+        pretrain_run configs/bases/flat.toml "$s" "runs/prefixes/repro-flat-L$k-s$s" \
+          --base "assets/bases/flat-s$s/base.safetensors" --method prefix \
+          --prefix-tokens 10 --prefix-layer "$k" --iterations 50
       done
     done
     ;;

@@ -10,14 +10,14 @@
 # another machine. When the run is final the script writes, beside it:
 #   base.safetensors   the run's final checkpoint (weights, observation
 #                      statistics, config and robot list in its metadata)
-#   config.toml        the config it was trained with
 #   base.json          what made it and how it scores: the command, env
 #                      steps, wall time, last training return, and the
 #                      zero-shot return on the six test robots
 #                      (`morph testset` of ../shared/unimal/holdout, seed 0;
 #                      16 sampled episodes each, eval seed 0)
-# and removes run/checkpoints (the base is the final one). RAYON_NUM_THREADS
-# sets the threads (the committed bases: 1 each, two trained side by side).
+# and removes run/checkpoints (the base is the final one); run/config.toml
+# is the config it was trained with. RAYON_NUM_THREADS sets the threads
+# (the committed bases: 1 each, two trained side by side).
 set -euo pipefail
 seed=${1:?usage: scripts/train_base.sh SEED [TASK]}
 task=${2:-flat}
@@ -47,7 +47,6 @@ testset=runs/testset
 $B eval --checkpoint "$run/checkpoints/final.safetensors" --robots "$testset/xml" \
   --episodes 16 --sampled --seed 0 --device cpu --json > "$dir/zero-shot.json.tmp"
 cp "$run/checkpoints/final.safetensors" "$dir/base.safetensors.tmp"
-cp "$run/config.toml" "$dir/config.toml.tmp"
 python3 - "$dir" "$run" "$config" "$cmd" <<'EOF'
 import json, os, sys
 d, run, config, cmd = sys.argv[1:]
@@ -55,7 +54,7 @@ rows = [json.loads(l) for l in open(os.path.join(run, "metrics.jsonl"))]
 zs = json.load(open(os.path.join(d, "zero-shot.json.tmp")))
 last = rows[-10:]
 meta = {
-    "config": "config.toml",
+    "config": "run/config.toml",
     "config_source": config,
     "command": cmd,
     "env_steps": rows[-1]["env_steps"],
@@ -74,7 +73,6 @@ with open(os.path.join(d, "base.json.tmp"), "w") as f:
     json.dump(meta, f, indent=2)
     f.write("\n")
 EOF
-mv "$dir/config.toml.tmp" "$dir/config.toml"
 mv "$dir/base.json.tmp" "$dir/base.json"
 rm "$dir/zero-shot.json.tmp"
 mv "$dir/base.safetensors.tmp" "$dir/base.safetensors"

@@ -51,7 +51,9 @@ fn each_shipped_base_loads_names_its_config_and_runs_a_forward() {
         let cfg_file = d.join(meta["config"].as_str().expect("base.json: config"));
         let cfg = Config::load(&cfg_file).unwrap();
         assert!(
-            root().join(meta["config_source"].as_str().unwrap()).is_file(),
+            root()
+                .join(meta["config_source"].as_str().unwrap())
+                .is_file(),
             "{name}: config_source {} is not in the repository",
             meta["config_source"]
         );
@@ -62,7 +64,10 @@ fn each_shipped_base_loads_names_its_config_and_runs_a_forward() {
 
         let (m, ck) = ActorCritic::<CpuBackend>::load(&b, &d.join("base.safetensors")).unwrap();
         let own = Config::parse(ck.meta("morphadapt.config").unwrap(), &name).unwrap();
-        assert_eq!(own, cfg, "{name}: config.toml differs from the checkpoint's");
+        assert_eq!(
+            own, cfg,
+            "{name}: config.toml differs from the checkpoint's"
+        );
         let mc = m.config().clone();
         assert!(mc.layers >= 3, "{name}: {} layers", mc.layers);
         assert_eq!(mc.d_model, cfg.model.d_model);
@@ -74,6 +79,9 @@ fn each_shipped_base_loads_names_its_config_and_runs_a_forward() {
         let (mu, v) = (b.download(&mu), b.download(&v));
         assert_eq!(mu.len(), hb.bsz * mc.num_actions(), "{name}");
         assert!(!v.is_empty());
-        assert!(mu.iter().chain(&v).all(|x| x.is_finite()), "{name}: non-finite output");
+        assert!(
+            mu.iter().chain(&v).all(|x| x.is_finite()),
+            "{name}: non-finite output"
+        );
     }
 }
