@@ -68,7 +68,7 @@ enum BenchCmd {
 fn main() {
     morphadapt::util::init_logging();
     let cli = Cli::parse();
-    let result = match cli.cmd {
+    let result = morphadapt::util::in_pool(|| match cli.cmd {
         Cmd::Info(a) => device::select::run_info(&a),
         Cmd::Bench(BenchCmd::Kernels(a)) => kernels::bench::run(&a),
         Cmd::Bench(BenchCmd::Env(a)) => sim::cli::run_bench_env(&a),
@@ -86,7 +86,7 @@ fn main() {
         Cmd::Stats(c) => stats::cli::run(c),
         Cmd::Sweep(c) => sweep::cli::run_sweep(c),
         Cmd::Report(a) => report::cli::run(&a),
-    };
+    });
     if let Err(e) = result {
         // a stop for SIGTERM/SIGINT after saving is not an error: 128 + n
         match e.downcast_ref::<morphadapt::util::signals::Stopped>() {
