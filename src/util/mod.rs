@@ -27,5 +27,15 @@ pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     let _ = rayon::ThreadPoolBuilder::new()
         .stack_size(8 << 20)
         .build_global();
+    // matrixmultiply (the cpu backend's products that our own GEMM does not
+    // take) otherwise starts one thread per CPU whatever RAYON_NUM_THREADS
+    // says, and its idle threads spin in sched_yield beside a one-thread run
+    // (~8 % of its time). It reads the variable once, at its first product,
+    // after this; the sweep's runs set both variables themselves.
+    if std::env::var_os("MATMUL_NUM_THREADS").is_none() {
+        // SAFETY: no other thread reads or writes the environment yet
+        // (rayon's workers run nothing until the scope below).
+        unsafe { std::env::set_var("MATMUL_NUM_THREADS", rayon::current_num_threads().to_string()) };
+    }
     rayon::scope(|_| f())
 }
