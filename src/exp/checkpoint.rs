@@ -240,8 +240,9 @@ impl Checkpoint {
         } else {
             Some(self.metadata.clone().into_iter().collect())
         };
-        safetensors::tensor::serialize(views, &meta)
-            .map_err(|e| anyhow::anyhow!("serialising checkpoint: {e:?}"))
+        let bytes = safetensors::tensor::serialize(views, &meta)
+            .map_err(|e| anyhow::anyhow!("serialising checkpoint: {e:?}"))?;
+        Ok(sorted_header(bytes))
     }
 
     /// Writes atomically (temporary sibling, then rename).
@@ -261,6 +262,29 @@ impl Checkpoint {
         let bytes = self.to_bytes()?;
         crate::util::atomic::write_atomic(path, &bytes)
     }
+}
+
+/// The same file with its JSON header's keys in sorted order. The
+/// `safetensors` crate writes `__metadata__` from a `HashMap`, whose order
+/// changes from one process to the next, so two runs that agree bit for bit
+/// would otherwise write different files. Reordering keeps the header's
+/// length (the same compact JSON entries), so the tensor data and its
+/// offsets stay where they are; serde_json's map is a BTreeMap (no
+/// `preserve_order` feature).
+fn sorted_header(mut bytes: Vec<u8>) -> Vec<u8> {
+    let n = u64::from_le_bytes(bytes[..8].try_into().expect("8-byte length")) as usize;
+    let header = &bytes[8..8 + n];
+    let Ok(v) = serde_json::from_slice::<serde_json::Value>(header) else {
+        return bytes;
+    };
+    let sorted = serde_json::to_vec(&v).expect("a parsed JSON value serialises");
+    if sorted.len() > n {
+        return bytes;
+    }
+    // safetensors pads the header with spaces to a multiple of 8
+    bytes[8..8 + sorted.len()].copy_from_slice(&sorted);
+    bytes[8 + sorted.len()..8 + n].fill(b' ');
+    bytes
 }
 
 #[cfg(test)]
@@ -289,6 +313,30 @@ mod tests {
         let e = r.require("nope").unwrap_err().to_string();
         assert!(e.contains("nope"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_same_checkpoint_is_the_same_bytes() {
+        // HashMaps made in one process still differ in order from one
+        // instance to the next (each gets its own random state), so many
+        // keys make an unsorted header show up here
+        let make = || {
+            let mut c = Checkpoint::new();
+            c.insert_tensor("w", HostTensor::new(vec![2], vec![1.5, -2.0]));
+            c.insert_blob("env", vec![1, 2, 3]);
+            for i in 0..40 {
+                c.set_metadata(&format!("key{i}"), format!("value {i}"));
+            }
+            c.to_bytes().unwrap()
+        };
+        let a = make();
+        for _ in 0..8 {
+            assert_eq!(make(), a);
+        }
+        let r = Checkpoint::from_bytes(&a, None).unwrap();
+        assert_eq!(r.meta("key17"), Some("value 17"));
+        assert_eq!(r.tensors["w"].data, vec![1.5, -2.0]);
+        assert_eq!(r.blob("env"), Some(&[1u8, 2, 3][..]));
     }
 
     #[test]
