@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Trains one shipped base, or resumes its run, and exports it:
-#   scripts/train_base.sh SEED [TASK]          (TASK: flat)
+#   scripts/train_base.sh SEED [NAME]          (configs/bases/NAME.toml, default flat)
 # from the repository root, with ../shared beside it (SHARED=DIR to move it)
 # and the release binary (BIN=PATH to pick another).
 #
@@ -19,7 +19,7 @@
 # is the config it was trained with. RAYON_NUM_THREADS sets the threads
 # (the committed bases: 1 each, two trained side by side).
 set -euo pipefail
-seed=${1:?usage: scripts/train_base.sh SEED [TASK]}
+seed=${1:?usage: scripts/train_base.sh SEED [NAME]}
 task=${2:-flat}
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
