@@ -35,7 +35,12 @@ pub fn in_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     if std::env::var_os("MATMUL_NUM_THREADS").is_none() {
         // SAFETY: no other thread reads or writes the environment yet
         // (rayon's workers run nothing until the scope below).
-        unsafe { std::env::set_var("MATMUL_NUM_THREADS", rayon::current_num_threads().to_string()) };
+        unsafe {
+            std::env::set_var(
+                "MATMUL_NUM_THREADS",
+                rayon::current_num_threads().to_string(),
+            )
+        };
     }
     rayon::scope(|_| f())
 }
