@@ -20,13 +20,13 @@
 # (the committed bases: 1 each, two trained side by side).
 set -euo pipefail
 seed=${1:?usage: scripts/train_base.sh SEED [NAME]}
-task=${2:-flat}
+name=${2:-flat}
 root=$(cd "$(dirname "$0")/.." && pwd)
 cd "$root"
 B=${BIN:-target/release/morphadapt}
 shared=${SHARED:-../shared}
-config=configs/bases/$task.toml
-dir=assets/bases/$task-s$seed
+config=configs/bases/$name.toml
+dir=assets/bases/$name-s$seed
 run=$dir/run
 [[ -x $B ]] || cargo build --release
 [[ -f $config ]] || { echo "train_base.sh: $config: no such config" >&2; exit 1; }
