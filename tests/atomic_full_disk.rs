@@ -7,6 +7,13 @@ use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::util::atomic::write_atomic;
 use std::path::{Path, PathBuf};
 use std::process::Command;
+use std::sync::Mutex;
+
+/// The two tests run one at a time. A `mount`/`umount` that one test spawns
+/// holds a copy of every open descriptor of this process until it execs, so
+/// the other test's just-removed temporary file could still hold its space
+/// (seen once in 200 parallel runs on a loaded machine, never serialised).
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 /// Unmounts (and removes the mount point) when dropped.
 struct Tmpfs(PathBuf);
@@ -59,6 +66,7 @@ fn leftovers(dir: &Path) -> Vec<String> {
 
 #[test]
 fn a_full_disk_keeps_the_previous_file_and_says_so() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(fs) = mount_tmpfs("keep", "1M") else {
         return;
     };
@@ -98,6 +106,7 @@ fn a_full_disk_keeps_the_previous_file_and_says_so() {
 
 #[test]
 fn a_new_file_that_does_not_fit_leaves_nothing() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let Some(fs) = mount_tmpfs("new", "256k") else {
         return;
     };
