@@ -97,11 +97,19 @@ pub struct PpoConfig {
     pub update_obs_norm: bool,
     #[serde(default = "d_true")]
     pub normalize_reward: bool,
+    /// Added to the reward PPO learns from on every step that does not end
+    /// in a fall (default 0: Metamorph's reward). Episode returns in the
+    /// metrics and in `eval` stay the task's reward.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub alive_bonus: f64,
     /// Iterations of uniform robot sampling before the ∝ 1/episode-length one.
     #[serde(default = "d_uniform_iters")]
     pub uniform_sampling_iters: usize,
 }
 
+fn is_zero(v: &f64) -> bool {
+    *v == 0.0
+}
 fn d_adam_eps() -> f64 {
     1e-5
 }
@@ -241,6 +249,7 @@ impl Config {
             ("action_std", p.action_std, 0.0, false, f64::INFINITY),
             ("obs_clip", p.obs_clip, 0.0, false, f64::INFINITY),
             ("reward_clip", p.reward_clip, 0.0, false, f64::INFINITY),
+            ("alive_bonus", p.alive_bonus, 0.0, true, f64::INFINITY),
         ] {
             let above = if lo_ok { v >= lo } else { v > lo };
             if !(v.is_finite() && above && v <= hi) {
@@ -428,5 +437,22 @@ mod tests {
         assert!(format!("{e:#}").contains("env.task"));
         let e = Config::parse(&GOOD.replace("minibatch = 8", "minibatch = 99"), "f.toml");
         assert!(format!("{:#}", e.unwrap_err()).contains("ppo.minibatch"));
+    }
+
+    #[test]
+    fn the_alive_bonus_is_off_unless_set_and_unwritten_when_off() {
+        let c = Config::parse(GOOD, "good.toml").unwrap();
+        assert_eq!(c.ppo.alive_bonus, 0.0);
+        assert!(!c.to_toml().contains("alive_bonus"));
+        let on = GOOD.replace("minibatch = 8", "minibatch = 8\nalive_bonus = 0.5");
+        let c = Config::parse(&on, "on.toml").unwrap();
+        assert_eq!(c.ppo.alive_bonus, 0.5);
+        assert_eq!(Config::parse(&c.to_toml(), "round").unwrap(), c);
+        let bad = GOOD.replace("minibatch = 8", "minibatch = 8\nalive_bonus = -1");
+        let e = format!("{:#}", Config::parse(&bad, "bad.toml").unwrap_err());
+        assert!(
+            e.contains("ppo.alive_bonus = -1") && e.contains("bad.toml"),
+            "{e}"
+        );
     }
 }

@@ -246,6 +246,14 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
                 .map(|e| out.terminated[e] || out.truncated[e])
                 .collect();
             let mut rew = out.reward.clone();
+            if self.cfg.alive_bonus > 0.0 {
+                let bonus = self.cfg.alive_bonus as f32;
+                for (r, &fell) in rew.iter_mut().zip(&out.terminated) {
+                    if !fell {
+                        *r += bonus;
+                    }
+                }
+            }
             if self.cfg.normalize_reward {
                 self.state.rew_norm.step(&mut rew, &done);
             }
@@ -443,6 +451,23 @@ mod tests {
             // every step is its own episode: ret = rew
             assert!((ppo.buffer.ret[t * 2] - (1.0 + g * 2.0)).abs() < 1e-6);
             assert_eq!(ppo.buffer.ret[t * 2 + 1], 1.0);
+        }
+    }
+
+    #[test]
+    fn the_alive_bonus_goes_to_steps_that_do_not_fall() {
+        let mut cfg = Config::parse(TINY, "tiny").unwrap().ppo;
+        cfg.normalize_reward = false;
+        cfg.alive_bonus = 0.25;
+        let state = PpoState::new(&cfg, 624, 1);
+        let mut ppo = Ppo::new(cfg.clone(), 1, 2, EndsEveryStep, ConstValue, state).unwrap();
+        ppo.iteration().unwrap();
+        let g = cfg.gamma as f32;
+        for t in 0..cfg.timesteps {
+            // env 0 is only cut by the time limit: bonus, then the bootstrap
+            assert!((ppo.buffer.rew[t * 2] - (1.25 + g * 2.0)).abs() < 1e-6);
+            // env 1 falls at every step: no bonus
+            assert_eq!(ppo.buffer.rew[t * 2 + 1], 1.0);
         }
     }
 
