@@ -54,12 +54,12 @@ case "$name" in
   repro-flat)
     # the shipped bases (trained, resumed or left as committed), the test
     # set, and each base's prefix tokens pretrained at layers 0 and 2
-    for s in 1 2 3; do BIN="$B" SHARED="$SHARED" scripts/train_base.sh "$s"; done
+    for s in 1 2 3; do BIN="$B" SHARED="$SHARED" scripts/train_base.sh "$s" flat100; done
     testset runs/testset
     for s in 1 2 3; do
       for k in 0 2; do
-        pretrain_run configs/bases/flat.toml "$s" "runs/prefixes/repro-flat-L$k-s$s" \
-          --base "assets/bases/flat-s$s/base.safetensors" --method prefix \
+        pretrain_run configs/bases/flat100.toml "$s" "runs/prefixes/repro-flat-L$k-s$s" \
+          --base "assets/bases/flat100-s$s/base.safetensors" --method prefix \
           --prefix-tokens 10 --prefix-layer "$k" --iterations 50
       done
     done
