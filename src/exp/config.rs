@@ -97,9 +97,10 @@ pub struct PpoConfig {
     pub update_obs_norm: bool,
     #[serde(default = "d_true")]
     pub normalize_reward: bool,
-    /// Added to the reward PPO learns from on every step that does not end
-    /// in a fall (default 0: Metamorph's reward). Episode returns in the
-    /// metrics and in `eval` stay the task's reward.
+    /// Added to the reward PPO learns from on every step that does not
+    /// terminate the episode (a fall, an edge, unstable physics; a time
+    /// limit still gets it). Default 0: Metamorph's reward. Episode returns
+    /// in the metrics and in `eval` stay the task's reward.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub alive_bonus: f64,
     /// Iterations of uniform robot sampling before the ∝ 1/episode-length one.
