@@ -17,7 +17,7 @@ falls to Metamorph's threshold (0.5 x (rest height - 0.2 m floor offset))
 or after 1000 steps. MuJoCo as Metamorph runs it (filterparent enabled).
 
     python3 scripts/eval_mujoco.py --checkpoint C.safetensors --trace T.json \
-        [--episodes 4] [--seed 0] [--json]
+        [--episodes 4] [--seed 0] [--json] [--mj-set cone=elliptic ...]
 """
 import argparse
 import json
@@ -32,7 +32,7 @@ from safetensors import safe_open
 from safetensors.torch import load_file
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from mj_common import FRAME_SKIP, fall_height, load_with_floor  # noqa: E402
+from mj_common import fall_height, frame_skip, load_with_floor, use_settings  # noqa: E402
 from torch_metamorph import load_torch_model  # noqa: E402
 
 CONTROL_DT = 0.02
@@ -93,6 +93,7 @@ class MujocoObs:
 
 def episode(ep, policy, norm, rng, first):
     model = load_with_floor(ep["file"])
+    skip = frame_skip(model)
     d = mujoco.MjData(model)
     mujoco.mj_resetData(model, d)
     obs_of = MujocoObs(model, ep)
@@ -117,7 +118,7 @@ def episode(ep, policy, norm, rng, first):
             mu, _, _ = policy(torch.tensor(norm(obs))[None], om, am, None)
         mu = mu[0].numpy()
         d.ctrl[:] = [np.clip(mu[s], -1, 1) for s in obs_of.slots]
-        for _ in range(FRAME_SKIP):
+        for _ in range(skip):
             mujoco.mj_step(model, d)
         # mj_step leaves xpos/xquat/cvel at the pre-step state: refresh them
         mujoco.mj_forward(model, d)
@@ -137,7 +138,13 @@ def main():
     ap.add_argument("--episodes", type=int, default=4)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--mj-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="change one MuJoCo factor (scripts/mj_common.py lists them)")
     a = ap.parse_args()
+    try:
+        use_settings(a.mj_set)
+    except ValueError as e:
+        sys.exit(str(e))
     policy, c = load_torch_model(a.checkpoint)
     if c["hfield_dims"]:
         sys.exit(f"{a.checkpoint}: a terrain-task policy; this script runs the flat task only")

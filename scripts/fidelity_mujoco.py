@@ -32,6 +32,7 @@ changes go to drops, overshoot and speed, which have no checkpoint).
     python3 scripts/fidelity_mujoco.py --policies DIR --bin BIN --out OUT.json \
         [--md OUT.md] [--parts closed,onestep] [--physics fast] \
         [--physics-set substeps=2 ...] [--episodes 4] [--cache DIR]
+        [--mj-set cone=elliptic ...]   (closed, zeroshot, onestep: a MuJoCo-side factor)
 
 Summary figures: `kept_mean` is the mean over (policy, robot) pairs of
 MuJoCo's mean return / ours, each capped at 1 (a policy cannot keep more
@@ -52,7 +53,7 @@ import numpy as np
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, HERE)
-from mj_common import robot_files  # noqa: E402
+from mj_common import robot_files, use_settings  # noqa: E402
 
 SHARED = os.path.normpath(os.path.join(HERE, "..", "..", "shared", "unimal"))
 DEFAULT_PARTS = "closed,zeroshot,onestep,drops,overshoot"
@@ -357,11 +358,19 @@ def main():
     ap.add_argument("--drop-robots", default=os.path.join(SHARED, "train"))
     ap.add_argument("--drop-limit", type=int, default=100)
     ap.add_argument("--cache", help="keep MuJoCo's drop and overshoot figures here")
+    ap.add_argument("--mj-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="closed, zeroshot, onestep: change one MuJoCo factor (scripts/mj_common.py)")
     a = ap.parse_args()
     parts = a.parts.split(",")
     unknown = set(parts) - set(DEFAULT_PARTS.split(",") + ["speed", "inertia"])
     if unknown:
         sys.exit(f"--parts: unknown {sorted(unknown)}")
+    if a.mj_set and set(parts) - {"closed", "zeroshot", "onestep"}:
+        sys.exit("--mj-set applies to the closed, zeroshot and onestep parts only")
+    try:
+        use_settings(a.mj_set)
+    except ValueError as e:
+        sys.exit(str(e))
     import mujoco
     res = {
         "date": datetime.date.today().isoformat(),
@@ -370,6 +379,7 @@ def main():
         "command": " ".join(sys.argv),
         "mujoco": mujoco.__version__,
         "physics_flags": physics_flags(a),
+        "mj_set": a.mj_set,
     }
     t0 = time.time()
     with tempfile.TemporaryDirectory() as tmp:

@@ -45,7 +45,91 @@ def load_with_floor(xml_path, filterparent=True):
     model.opt.timestep = TIMESTEP
     if filterparent:
         model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_FILTERPARENT)
+    for key, value in SETTINGS:
+        _SETTERS[key](model, value)
     return model
+
+
+def frame_skip(model):
+    """MuJoCo steps per 0.02 s control step at the model's timestep."""
+    return max(1, round(CONTROL_DT / model.opt.timestep))
+
+
+CONTROL_DT = TIMESTEP * FRAME_SKIP
+
+
+def _floats(n):
+    def parse(v):
+        xs = [float(x) for x in v.split(",")]
+        if len(xs) != n:
+            raise ValueError(f"{n} comma-separated numbers expected")
+        return xs
+    return parse
+
+
+def _set_rows(field, n):
+    def set_(model, v):
+        getattr(model, field)[:, :n] = v
+    return set_
+
+
+_ENUMS = {
+    "cone": ("opt", "cone", mujoco.mjtCone, "mjCONE_"),
+    "integrator": ("opt", "integrator", mujoco.mjtIntegrator, "mjINT_"),
+}
+
+
+def _enum(key):
+    _, field, enum, prefix = _ENUMS[key]
+
+    def parse(v):
+        try:
+            return int(getattr(enum, prefix + v.upper()))
+        except AttributeError:
+            raise ValueError(f"not a MuJoCo {key}")
+    return parse, lambda m, v: setattr(m.opt, field, v)
+
+
+# MuJoCo-side factors for the closed-loop study (`--mj-set KEY=VALUE`):
+# each changes one thing in the model Metamorph runs, to find which of
+# MuJoCo's differences from rapier a policy trained here cannot stand.
+#   cone=elliptic|pyramidal   friction cone (MuJoCo's default: pyramidal)
+#   impratio=F                friction-to-normal impedance ratio (default 1)
+#   noslip_iterations=N       post-solve no-slip pass (default 0)
+#   integrator=euler|implicitfast|implicit|rk4
+#   substeps=N                N steps of 0.02/N s per control step (default 4)
+#   contact_solref=T,Z        every geom's solref (default 0.02,1)
+#   contact_solimp=D0,DMAX,W  every geom's solimp (default 0.9,0.95,0.001)
+#   limit_solref=T,Z          every joint's solreflimit
+#   limit_solimp=D0,DMAX,W    every joint's solimplimit (the files: 0,0.99,0.01)
+#   friction=F                every geom's sliding friction (default 0.7)
+_PARSERS = {
+    "impratio": (float, lambda m, v: setattr(m.opt, "impratio", v)),
+    "noslip_iterations": (int, lambda m, v: setattr(m.opt, "noslip_iterations", v)),
+    "substeps": (int, lambda m, v: setattr(m.opt, "timestep", CONTROL_DT / v)),
+    "contact_solref": (_floats(2), _set_rows("geom_solref", 2)),
+    "contact_solimp": (_floats(3), _set_rows("geom_solimp", 3)),
+    "limit_solref": (_floats(2), _set_rows("jnt_solref", 2)),
+    "limit_solimp": (_floats(3), _set_rows("jnt_solimp", 3)),
+    "friction": (float, lambda m, v: m.geom_friction.__setitem__((slice(None), 0), v)),
+    **{k: _enum(k) for k in _ENUMS},
+}
+_SETTERS = {k: s for k, (_, s) in _PARSERS.items()}
+SETTINGS = []
+
+
+def use_settings(pairs):
+    """Parses `KEY=VALUE` strings (the --mj-set flags) into the settings
+    load_with_floor applies; a bad one raises ValueError naming it."""
+    SETTINGS.clear()
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or key not in _PARSERS:
+            raise ValueError(f"--mj-set {pair}: expected KEY=VALUE, KEY one of {sorted(_PARSERS)}")
+        try:
+            SETTINGS.append((key, _PARSERS[key][0](value)))
+        except ValueError as e:
+            raise ValueError(f"--mj-set {pair}: {e}") from None
 
 
 def ours_rollout(binary, path, steps, extra=()):

@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from eval_mujoco import LIMB_FEATS, MujocoObs  # noqa: E402
-from mj_common import FRAME_SKIP, load_with_floor  # noqa: E402
+from mj_common import frame_skip, load_with_floor  # noqa: E402
 
 
 def quat_rotate_inv(q, v):
@@ -83,7 +83,7 @@ def compare(ep, variant, every):
         ours_t = np.asarray(ep["obs"][t]).reshape(12, LIMB_FEATS)
         pos_err.append(np.abs(back[:obs_of.nbody, 0:3] - ours_t[:obs_of.nbody, 0:3]).max())
         d.ctrl[:] = ep["actions"][t]
-        for _ in range(FRAME_SKIP):
+        for _ in range(frame_skip(m)):
             mujoco.mj_step(m, d)
         # mj_step leaves xpos/xquat/cvel at the pre-step state: refresh them
         mujoco.mj_forward(m, d)
