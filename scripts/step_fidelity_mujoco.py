@@ -76,8 +76,18 @@ def compare(ep, variant, every):
     xs = [ep["torso0"][0]] + [p[0] for p in ep["torso"]]
     n = min(len(ep["obs"]) - 1, len(xs) - 1)
     pos_err, qv_err, lv_err, v_ours, v_mj = [], [], [], [], []
+    # what the step meets: floor contacts at its start, a limit constraint
+    # active in any MuJoCo step, a hinge within 2 % of its range of a limit
+    floor_contacts, limit_active, near_limit, speed = [], [], [], []
+    q_at = [at for at, _, _ in obs_of.ranges]
     for t in range(0, n, every):
         set_state(m, d, obs_of, ep["obs"][t], xs[t])
+        row = np.asarray(ep["obs"][t], dtype=np.float64)
+        floor_contacts.append(sum(
+            1 for c in d.contact[:d.ncon] if 0 in (m.geom_bodyid[c.geom1], m.geom_bodyid[c.geom2])))
+        near_limit.append(bool(np.min(np.minimum(row[q_at], 1 - row[q_at])) < 0.02))
+        speed.append(np.abs(row[qv_at]))
+        active = False
         # the reconstruction must give back our body positions
         back = obs_of(d).reshape(12, LIMB_FEATS)
         ours_t = np.asarray(ep["obs"][t]).reshape(12, LIMB_FEATS)
@@ -85,6 +95,8 @@ def compare(ep, variant, every):
         d.ctrl[:] = ep["actions"][t]
         for _ in range(frame_skip(m)):
             mujoco.mj_step(m, d)
+            active |= bool(np.any(d.efc_type[:d.nefc] == mujoco.mjtConstraint.mjCNSTR_LIMIT_JOINT))
+        limit_active.append(active)
         # mj_step leaves xpos/xquat/cvel at the pre-step state: refresh them
         mujoco.mj_forward(m, d)
         mj = obs_of(d)
@@ -94,6 +106,11 @@ def compare(ep, variant, every):
         v_ours.append((xs[t + 1] - xs[t]) / 0.02)
         v_mj.append((d.xpos[1][0] - xs[t]) / 0.02)
     qv = np.concatenate(qv_err)
+
+    def rms_where(sel):
+        e = [x for x, k in zip(qv_err, sel) if k]
+        return float(np.sqrt(np.mean(np.concatenate(e) ** 2))) if e else None
+    few = [c <= 2 for c in floor_contacts]
     return {
         "robot": ep["robot"],
         "variant": variant,
@@ -104,6 +121,11 @@ def compare(ep, variant, every):
         "torso_vel_err_rms": float(np.sqrt(np.mean(np.square(lv_err)))),
         "speed_ours": float(np.mean(v_ours)),
         "speed_mujoco": float(np.mean(v_mj)),
+        "hinge_speed_rms": float(np.sqrt(np.mean(np.concatenate(speed) ** 2))),
+        "steps_limit_active": int(sum(limit_active)),
+        "steps_near_limit": int(sum(near_limit)),
+        "hinge_vel_err_rms_le2_floor_contacts": rms_where(few),
+        "hinge_vel_err_rms_gt2_floor_contacts": rms_where([not f for f in few]),
     }
 
 
@@ -125,6 +147,7 @@ def main():
               f"hinge vel err rms {r['hinge_vel_err_rms']:7.3f} p90 {r['hinge_vel_err_p90']:7.3f} rad/s  "
               f"torso vel err rms {r['torso_vel_err_rms']:6.3f} m/s  "
               f"speed ours {r['speed_ours']:6.3f} mj {r['speed_mujoco']:6.3f} m/s  "
+              f"limit active {r['steps_limit_active']}, hinge near a limit {r['steps_near_limit']}  "
               f"(reconstruction {r['reconstruction_max_pos_err']:.1e} m)")
 
 
