@@ -163,6 +163,13 @@ fn lora_finetune_writes_its_run_and_keeps_the_base_bits() {
     let ev = json(&run.join("eval.json"));
     assert_eq!(ev["episodes"], 2);
     assert_eq!(ev["env_steps"], 128);
+    // the device that computed it, with the CPU's GEMM (runs of one seed
+    // agree bit for bit only on the same kind)
+    let dev = ev["device"].as_str().expect("eval.json names its device");
+    assert!(
+        dev == "cpu (AVX-512F GEMM)" || dev == "cpu (matrixmultiply GEMM)",
+        "{dev}"
+    );
     assert!(ev["return_mean"].as_f64().unwrap().is_finite());
     // The base file is untouched, and every base tensor is bit-identical in
     // the final checkpoint (frozen means frozen).

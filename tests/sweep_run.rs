@@ -157,6 +157,8 @@ fn the_pool_runs_every_run_and_collects_results() {
     assert_eq!(lora["trainable_ratio"], 0.01004);
     assert_eq!(lora["episodes"], 2);
     assert_eq!(lora["final_return_std"], 1.5);
+    // eval.json's device, carried over
+    assert_eq!(lora["device"], "stand-in");
     // the stand-in's first row has a null mean_return: skipped
     let curve = lora["curve"].as_array().unwrap();
     assert_eq!(curve.len(), 3, "{curve:?}");

@@ -49,7 +49,11 @@ pub struct DeviceInfo {
 impl DeviceInfo {
     pub fn cpu() -> Self {
         DeviceInfo {
-            name: format!("cpu ({} threads)", rayon::current_num_threads()),
+            name: format!(
+                "cpu ({} threads, {})",
+                rayon::current_num_threads(),
+                crate::reference::gemm::cpu_path()
+            ),
             backend: "native".into(),
             kind: "cpu".into(),
         }

@@ -94,6 +94,11 @@ pub struct EvalRecord {
     pub episodes: usize,
     pub deterministic: bool,
     pub env_steps: usize,
+    /// The device that trained and evaluated the run (`Backend::name`:
+    /// the adapter, or the CPU with its GEMM): results of one seed agree
+    /// bit for bit only on the same kind.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<String>,
 }
 
 pub fn peft_json(layout: &RunLayout) -> PathBuf {
@@ -546,6 +551,7 @@ fn run_on<B: Backend, F: EnvFactory>(
         episodes: rets.len(),
         deterministic: start.eval_deterministic,
         env_steps: steps,
+        device: Some(b.name()),
     };
     write_atomic(
         &eval_json(layout),

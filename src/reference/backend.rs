@@ -101,7 +101,7 @@ impl Backend for CpuBackend {
     type Tensor = CpuTensor;
 
     fn name(&self) -> String {
-        "cpu".to_string()
+        format!("cpu ({})", super::gemm::cpu_path())
     }
 
     fn upload(&self, data: &[f32], shape: &[usize]) -> CpuTensor {

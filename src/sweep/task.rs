@@ -46,6 +46,9 @@ pub struct RunResult {
     pub env_steps: u64,
     /// [env_steps, mean_return] per PPO iteration that finished an episode.
     pub curve: Vec<(u64, f64)>,
+    /// eval.json's `device` (absent in runs from before it was recorded).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub device: Option<String>,
 }
 
 impl RunResult {
@@ -231,6 +234,10 @@ pub fn collect_result(dir: &SweepDir, run: &PlanRun) -> Result<RunResult> {
             .unwrap_or(run.deterministic),
         env_steps: eval.get("env_steps").and_then(|v| v.as_u64()).unwrap_or(0),
         curve,
+        device: eval
+            .get("device")
+            .and_then(|v| v.as_str())
+            .map(str::to_string),
     })
 }
 

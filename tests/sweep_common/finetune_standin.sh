@@ -92,5 +92,5 @@ done
 if [ "$method" = zero-shot ]; then trainable=0; else trainable=$((1000 + ${#method})); fi
 printf '{"method":"%s","options":{},"trainable_params":%d,"base_params":100000,"trainable_ratio":%s,"base":"%s","base_sha256":"0"}\n' \
   "$method" "$trainable" "$(awk -v t=$trainable 'BEGIN{printf "%.6f", t/100000}')" "$base" | atomic "$out/peft.json"
-printf '{"return_mean":%s,"return_std":1.5,"episodes":%d,"deterministic":%s,"env_steps":%d}\n' \
+printf '{"return_mean":%s,"return_std":1.5,"episodes":%d,"deterministic":%s,"env_steps":%d,"device":"stand-in"}\n' \
   "$(ret 100)" "$episodes" "$det" "$steps" | atomic "$out/eval.json"
