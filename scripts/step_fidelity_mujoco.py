@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from eval_mujoco import LIMB_FEATS, MujocoObs  # noqa: E402
-from mj_common import frame_skip, load_with_floor  # noqa: E402
+from mj_common import frame_skip, load_with_floor, use_settings  # noqa: E402
 
 
 def quat_rotate_inv(q, v):
@@ -135,7 +135,13 @@ def main():
     ap.add_argument("--every", type=int, default=5)
     ap.add_argument("--variants", default="metamorph,parent-contacts")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--mj-set", action="append", default=[], metavar="KEY=VALUE",
+                    help="change one MuJoCo factor (scripts/mj_common.py lists them)")
     a = ap.parse_args()
+    try:
+        use_settings(a.mj_set)
+    except ValueError as e:
+        sys.exit(str(e))
     with open(a.trace) as f:
         eps = json.load(f)
     rows = [compare(ep, v, a.every) for ep in eps for v in a.variants.split(",")]
