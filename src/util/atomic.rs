@@ -18,8 +18,12 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let name = path
         .file_name()
         .with_context(|| format!("{} has no file name", path.display()))?;
+    // unique per process and call, so that two threads writing the same
+    // path never share a temporary file (the last rename wins)
+    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let tmp = dir.join(format!(
-        ".{}.tmp{}",
+        ".{}.tmp{}.{n}",
         name.to_string_lossy(),
         std::process::id()
     ));
@@ -81,6 +85,35 @@ mod tests {
             .filter(|e| e.file_name().to_string_lossy().contains(".tmp"))
             .collect();
         assert!(leftovers.is_empty());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn threads_writing_one_path_at_once_all_succeed() {
+        // with one temporary name per process, a thread's rename found its
+        // file already renamed away by another thread (ENOENT)
+        let dir = std::env::temp_dir().join(format!("morphadapt-atomic-mt-{}", std::process::id()));
+        let p = dir.join("same.xml");
+        let handles: Vec<_> = (0..8)
+            .map(|i| {
+                let p = p.clone();
+                std::thread::spawn(move || {
+                    for _ in 0..50 {
+                        write_atomic(&p, format!("writer {i}").as_bytes()).unwrap();
+                    }
+                })
+            })
+            .collect();
+        for h in handles {
+            h.join().unwrap();
+        }
+        let text = std::fs::read_to_string(&p).unwrap();
+        assert!(text.starts_with("writer "), "{text}");
+        let leftovers = std::fs::read_dir(&dir)
+            .unwrap()
+            .filter(|e| e.as_ref().unwrap().file_name() != "same.xml")
+            .count();
+        assert_eq!(leftovers, 0);
         std::fs::remove_dir_all(&dir).ok();
     }
 }
