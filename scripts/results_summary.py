@@ -70,8 +70,8 @@ def main():
         robots = task["robots"]
         zs = {r["robot"]: r["mean"] for r in rows if r["group"] == "Zero Shot"}
         cfg = {c["group"]: c for c in t["configurations"] if c.get("best") and c.get("task", name) == name}
-        print(f"\n| group (best configuration) | trainable % | mean over robots | robots above Zero Shot | of them p < 0.01 | paper: mean over robots |")
-        print("| --- | --- | --- | --- | --- | --- |")
+        print(f"\n| group (best configuration) | trainable % | mean return | robots above Zero Shot (p < 0.01) | paper |")
+        print("| --- | --- | --- | --- | --- |")
         groups = []
         for r in rows:
             if r["group"] not in groups:
@@ -79,7 +79,7 @@ def main():
         for g in groups:
             gr = [r for r in rows if r["group"] == g]
             if len(gr) < len(robots):
-                print(f"| {g} | | ({len(gr)} of {len(robots)} robots) | | | |")
+                print(f"| {g} | | ({len(gr)} of {len(robots)} robots so far) | | |")
                 continue
             mean = sum(r["mean"] for r in gr) / len(gr)
             above = sum(1 for r in gr if r["mean"] > zs.get(r["robot"], float("inf")))
@@ -89,8 +89,9 @@ def main():
             pct = c.get("trainable_percent")
             pm = paper.get(PAPER_NAMES.get(g, g))
             zs_row = g == "Zero Shot"
-            print(f"| {g} ({c.get('label', g)}) | {'' if pct is None else f'{pct:.2f}'} | {mean:.1f} | "
-                  f"{'–' if zs_row else f'{above} / {len(gr)}'} | {'–' if zs_row else sig} | "
+            label = c.get("label", g)
+            print(f"| {g if label == g else f'{g} ({label})'} | {'' if pct is None else f'{pct:.2f}'} | {mean:.1f} | "
+                  f"{'–' if zs_row else f'{above} ({sig})'} | "
                   f"{'' if pm is None else f'{pm:.0f}'} |")
         # the demo's target, per (robot, seed), for every configuration
         zs_of = {(r["robot"], r["seed"]): r["final_return_mean"] for r in results.values()
