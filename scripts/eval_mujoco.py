@@ -32,10 +32,9 @@ from safetensors import safe_open
 from safetensors.torch import load_file
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from mj_common import fall_height, frame_skip, load_with_floor, use_settings  # noqa: E402
+from mj_common import CONTROL_DT, fall_height, frame_skip, load_with_floor, use_settings  # noqa: E402
 from torch_metamorph import load_torch_model  # noqa: E402
 
-CONTROL_DT = 0.02
 EPISODE_STEPS = 1000
 FALL_RATIO = 0.5
 RESET_NOISE = 5e-3

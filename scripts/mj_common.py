@@ -50,12 +50,12 @@ def load_with_floor(xml_path, filterparent=True):
     return model
 
 
+CONTROL_DT = TIMESTEP * FRAME_SKIP
+
+
 def frame_skip(model):
     """MuJoCo steps per 0.02 s control step at the model's timestep."""
     return max(1, round(CONTROL_DT / model.opt.timestep))
-
-
-CONTROL_DT = TIMESTEP * FRAME_SKIP
 
 
 def _floats(n):
@@ -74,20 +74,21 @@ def _set_rows(field, n):
 
 
 _ENUMS = {
-    "cone": ("opt", "cone", mujoco.mjtCone, "mjCONE_"),
-    "integrator": ("opt", "integrator", mujoco.mjtIntegrator, "mjINT_"),
+    "cone": (mujoco.mjtCone, "mjCONE_"),
+    "integrator": (mujoco.mjtIntegrator, "mjINT_"),
 }
 
 
 def _enum(key):
-    _, field, enum, prefix = _ENUMS[key]
+    """(parse, set) of an `opt` field that takes one of a MuJoCo enum's names."""
+    enum, prefix = _ENUMS[key]
 
     def parse(v):
         try:
             return int(getattr(enum, prefix + v.upper()))
         except AttributeError:
             raise ValueError(f"not a MuJoCo {key}")
-    return parse, lambda m, v: setattr(m.opt, field, v)
+    return parse, lambda m, v: setattr(m.opt, key, v)
 
 
 # MuJoCo-side factors for the closed-loop study (`--mj-set KEY=VALUE`):

@@ -98,17 +98,17 @@ def main():
                  if r["task"] == name and r["group"] == "Zero Shot"}
         print(f"\n| configuration | (robot, seed) pairs | ≥ 20 % above Zero Shot | best of the configurations |")
         print("| --- | --- | --- | --- |")
-        by_method = {}
+        by_method, first = {}, {}
         for r in results.values():
             if r["task"] == name and r["group"] != "Zero Shot" and (r["robot"], r["seed"]) in zs_of:
                 by_method.setdefault(r["method"], {})[(r["robot"], r["seed"])] = r["final_return_mean"]
+                first[r["method"]] = min(first.get(r["method"], r["index"]), r["index"])
         best = {}
         for m, d in by_method.items():
             for k, v in d.items():
                 if k not in best or v > best[k][1]:
                     best[k] = (m, v)
-        for m in sorted(by_method, key=lambda m: list(results[i]["index"] for i in results
-                                                       if results[i]["method"] == m)[0]):
+        for m in sorted(by_method, key=first.get):  # in plan order
             d = by_method[m]
             ok = sum(1 for k, v in d.items() if clears(v, zs_of[k]))
             top = sum(1 for k in d if best[k][0] == m)

@@ -90,7 +90,7 @@ def compare(ep, variant, every):
         active = False
         # the reconstruction must give back our body positions
         back = obs_of(d).reshape(12, LIMB_FEATS)
-        ours_t = np.asarray(ep["obs"][t]).reshape(12, LIMB_FEATS)
+        ours_t = row.reshape(12, LIMB_FEATS)
         pos_err.append(np.abs(back[:obs_of.nbody, 0:3] - ours_t[:obs_of.nbody, 0:3]).max())
         d.ctrl[:] = ep["actions"][t]
         for _ in range(frame_skip(m)):

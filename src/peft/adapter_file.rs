@@ -336,27 +336,14 @@ pub fn save<B: Backend>(
         );
     }
     ck.set_metadata("format", "pt");
-    let parent = dir
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
-    let name = dir
-        .file_name()
-        .with_context(|| format!("{} has no name", dir.display()))?
-        .to_string_lossy()
-        .to_string();
-    let tmp = parent.join(format!(".{name}.tmp{}", std::process::id()));
-    if tmp.exists() {
-        std::fs::remove_dir_all(&tmp).ok();
-    }
+    let tmp = crate::util::atomic::temp_beside(dir)?;
     std::fs::create_dir_all(&tmp).with_context(|| format!("creating {}", tmp.display()))?;
     let json = serde_json::to_string_pretty(config)?;
     crate::util::atomic::write_atomic(&tmp.join(CONFIG_FILE), json.as_bytes())?;
     ck.save(&tmp.join(MODEL_FILE))?;
     if dir.exists() {
         // A rewrite after a resume: the old copy goes first.
-        let old = parent.join(format!(".{name}.old{}", std::process::id()));
+        let old = crate::util::atomic::temp_beside(dir)?;
         std::fs::rename(dir, &old).with_context(|| format!("replacing {}", dir.display()))?;
         std::fs::rename(&tmp, dir).with_context(|| format!("writing {}", dir.display()))?;
         std::fs::remove_dir_all(&old).ok();

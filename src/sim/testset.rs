@@ -240,20 +240,7 @@ pub fn write_testset(holdout: &Path, out: &Path, seed: u64) -> Result<TestSet> {
         }
     }
     let (set, entries) = build(holdout, seed)?;
-    let name = out
-        .file_name()
-        .with_context(|| format!("{} has no directory name", out.display()))?;
-    let parent = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(parent)
-        .with_context(|| format!("creating directory {}", parent.display()))?;
-    let tmp = parent.join(format!(
-        ".{}.tmp{}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let tmp = crate::util::atomic::temp_beside(out)?;
     let staged = stage(&tmp, &set, &entries);
     let moved = staged.and_then(|()| {
         std::fs::rename(&tmp, out)
@@ -267,9 +254,6 @@ pub fn write_testset(holdout: &Path, out: &Path, seed: u64) -> Result<TestSet> {
 }
 
 fn stage(tmp: &Path, set: &TestSet, entries: &[Entry]) -> Result<()> {
-    if tmp.exists() {
-        std::fs::remove_dir_all(tmp).with_context(|| format!("removing {}", tmp.display()))?;
-    }
     for e in entries {
         write_atomic(&tmp.join(&e.record.file), e.xml.as_bytes())?;
         write_atomic(&tmp.join(&e.record.metadata), e.metadata.as_bytes())?;

@@ -3,30 +3,15 @@
 
 use anyhow::{Context, Result};
 use std::io::Write;
-use std::path::Path;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
 
 /// Writes `bytes` to `path` atomically (same directory, then rename). On any
 /// failure the previous file at `path`, if there was one, is left as it was
 /// and the temporary file is removed; a full disk (ENOSPC, EDQUOT) is said
 /// in those words: "no space left on device writing PATH".
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let dir = path
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    std::fs::create_dir_all(dir).map_err(|e| io_error(e, "creating directory", dir))?;
-    let name = path
-        .file_name()
-        .with_context(|| format!("{} has no file name", path.display()))?;
-    // unique per process and call, so that two threads writing the same
-    // path never share a temporary file (the last rename wins)
-    static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
-    let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
-    let tmp = dir.join(format!(
-        ".{}.tmp{}.{n}",
-        name.to_string_lossy(),
-        std::process::id()
-    ));
+    let tmp = temp_beside(path)?;
     let result = write_synced(&tmp, bytes)
         .map_err(|e| io_error(e, "writing", path))
         .and_then(|()| {
@@ -36,6 +21,28 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
         std::fs::remove_file(&tmp).ok();
     }
     result
+}
+
+/// A temporary sibling of `path` (a file or a directory), in the same
+/// directory so that renaming it onto `path` is atomic; the directory is
+/// created. Unique per process and call, so that two threads writing the
+/// same path never share one (the last rename wins).
+pub fn temp_beside(path: &Path) -> Result<PathBuf> {
+    let dir = path
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).map_err(|e| io_error(e, "creating directory", dir))?;
+    let name = path
+        .file_name()
+        .with_context(|| format!("{} has no file name", path.display()))?;
+    static NEXT: AtomicU64 = AtomicU64::new(0);
+    let n = NEXT.fetch_add(1, Ordering::Relaxed);
+    Ok(dir.join(format!(
+        ".{}.tmp{}.{n}",
+        name.to_string_lossy(),
+        std::process::id()
+    )))
 }
 
 fn write_synced(tmp: &Path, bytes: &[u8]) -> std::io::Result<()> {
