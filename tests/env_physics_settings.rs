@@ -7,7 +7,9 @@
 //! difference is the setting's and not noise.
 
 use morphadapt::sim::generate;
-use morphadapt::sim::physics::{FrictionCombine, JointLimits, PhysicsParams, RobotTemplate, Sim};
+use morphadapt::sim::physics::{
+    Coriolis, FrictionCombine, JointLimits, PhysicsParams, RobotTemplate, Sim,
+};
 use morphadapt::sim::task::{Env, TaskKind};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -56,7 +58,7 @@ fn every_solver_and_contact_setting_changes_a_trajectory() {
         0.0,
         "not deterministic"
     );
-    let variants: [(&str, PhysicsParams); 8] = [
+    let variants: [(&str, PhysicsParams); 10] = [
         (
             "substeps",
             PhysicsParams {
@@ -82,6 +84,20 @@ fn every_solver_and_contact_setting_changes_a_trajectory() {
             "joint_limits soft",
             PhysicsParams {
                 joint_limits: JointLimits::Soft,
+                ..base
+            },
+        ),
+        (
+            "joint_limits mujoco",
+            PhysicsParams {
+                joint_limits: JointLimits::Mujoco,
+                ..base
+            },
+        ),
+        (
+            "coriolis explicit",
+            PhysicsParams {
+                coriolis: Coriolis::Explicit,
                 ..base
             },
         ),

@@ -124,6 +124,71 @@ impl<'a, 'i> Resolved<'a, 'i> {
     }
 }
 
+/// MuJoCo's default solref and solimp.
+const DEFAULT_SOLREF: [f64; 2] = [0.02, 1.0];
+const DEFAULT_SOLIMP: [f64; 5] = [0.9, 0.95, 0.001, 0.5, 2.0];
+
+fn solreflimit(r: &Resolved) -> Result<[f64; 2]> {
+    Ok(r.numbers("solreflimit", 2, 2)?
+        .map(|v| [v[0], v[1]])
+        .unwrap_or(DEFAULT_SOLREF))
+}
+
+/// MuJoCo fills a shorter solimp from its defaults.
+fn solimplimit(r: &Resolved) -> Result<[f64; 5]> {
+    let mut s = DEFAULT_SOLIMP;
+    if let Some(v) = r.numbers("solimplimit", 1, 5)? {
+        s[..v.len()].copy_from_slice(&v);
+    }
+    Ok(s)
+}
+
+/// A named joint's limit parameters (`jnt_solref`, `jnt_solimp`).
+pub struct JointLimitParams {
+    pub name: String,
+    pub solreflimit: [f64; 2],
+    pub solimplimit: [f64; 5],
+}
+
+/// Every named joint's solreflimit / solimplimit after class defaults, for
+/// any MJCF file the physics loads (without the UNIMAL checks of `parse`).
+pub fn joint_limit_params(text: &str, file: &str) -> Result<Vec<JointLimitParams>> {
+    fn visit(
+        node: Node,
+        childclass: Option<&str>,
+        defs: &Defaults,
+        out: &mut Vec<JointLimitParams>,
+    ) -> Result<()> {
+        let childclass = node.attribute("childclass").or(childclass);
+        for el in node.children().filter(|n| n.is_element()) {
+            if el.has_tag_name("joint") {
+                if let Some(name) = el.attribute("name") {
+                    let r = Resolved::new(el, childclass, defs)?;
+                    out.push(JointLimitParams {
+                        name: name.to_string(),
+                        solreflimit: solreflimit(&r)?,
+                        solimplimit: solimplimit(&r)?,
+                    });
+                }
+            } else if el.has_tag_name("body") {
+                visit(el, childclass, defs, out)?;
+            }
+        }
+        Ok(())
+    }
+    let go = || -> Result<Vec<JointLimitParams>> {
+        let doc = roxmltree::Document::parse(text).map_err(|e| anyhow!("malformed XML: {e}"))?;
+        let root = doc.root_element();
+        let defs = Defaults::parse(root)?;
+        let mut out = Vec::new();
+        for wb in root.children().filter(|n| n.has_tag_name("worldbody")) {
+            visit(wb, None, &defs, &mut out)?;
+        }
+        Ok(out)
+    };
+    go().with_context(|| format!("robot file {file}"))
+}
+
 /// `<body name="limb/3"> (line 12)`: how errors point at an element.
 fn here(node: Node) -> String {
     let pos = node.document().text_pos_at(node.range().start);

@@ -33,7 +33,7 @@ use rapier3d_mjcf::{MjcfContactHooks, MjcfLoaderOptions, MjcfMultibodyOptions, M
 /// Seconds per control step (policy action), as in Metamorph.
 pub const CONTROL_DT: f32 = 0.02;
 
-pub use super::physics_params::{FrictionCombine, JointLimits, PhysicsParams, Profile};
+pub use super::physics_params::{Coriolis, FrictionCombine, JointLimits, PhysicsParams, Profile};
 
 /// One actuated hinge: where its torque goes and how its angle is read.
 #[derive(Clone, Debug)]
@@ -97,6 +97,9 @@ pub struct RobotTemplate {
     /// (parent, child) rapier bodies of every MJCF parent–child pair, whose
     /// contacts are filtered as MuJoCo's filterparent does.
     pub parent_child: Vec<(RigidBodyHandle, RigidBodyHandle)>,
+    /// Every limited hinge with its MJCF solreflimit / solimplimit, for
+    /// `JointLimits::Mujoco`.
+    pub limit_impedances: Vec<(MultibodyJointHandle, LimitImpedance)>,
 }
 
 impl RobotTemplate {
@@ -274,6 +277,23 @@ impl RobotTemplate {
             });
             let _ = l1;
         }
+        // rapier3d-mjcf does not read solreflimit / solimplimit: take them
+        // from the project's own MJCF reader, joint by name
+        let params = super::mjcf::joint_limit_params(xml, &path.display().to_string())?;
+        let mut limit_impedances = Vec::new();
+        for (ji, (jname, ..)) in joint_meta.iter().enumerate() {
+            let (Some(jname), Some(jh)) = (jname, handles.joints[ji].joint) else {
+                continue;
+            };
+            let limited = world
+                .multibody_joints
+                .get(jh)
+                .and_then(|(mb, l)| mb.link(l))
+                .is_some_and(|l| !l.joint().data.limit_axes.is_empty());
+            if let Some(j) = params.iter().find(|j| &j.name == jname).filter(|_| limited) {
+                limit_impedances.push((jh, limit_impedance(j)));
+            }
+        }
         if let Some(link) = world.multibody_joints.rigid_body_link(body_handles[0]) {
             let mbi = link.multibody;
             if let Some(mb) = world.multibody_joints.get_multibody_mut(mbi) {
@@ -293,9 +313,16 @@ impl RobotTemplate {
                 for a in &mut actuators {
                     a.rest_inv_inertia = inv.get(a.dof).copied().unwrap_or(0.0);
                 }
+                for (jh, imp) in &mut limit_impedances {
+                    let dof = w.multibody_joints.get(*jh).and_then(|(mb, l)| mb.link(l));
+                    if let Some(link) = dof {
+                        imp.inv_weight = inv.get(link.assembly_id()).copied().unwrap_or(0.0);
+                    }
+                }
             }
         }
         Ok(Self {
+            limit_impedances,
             path: path.to_path_buf(),
             name,
             world,
@@ -375,9 +402,28 @@ fn combine_rule(f: FrictionCombine) -> CoefficientCombineRule {
     }
 }
 
-/// What `p` sets on the robot itself: every collider's friction rule, and
-/// the softness of every joint limit (rigid unless the limits are soft).
-fn apply_to_world(w: &mut World, p: &PhysicsParams) {
+/// A hinge's MJCF limit parameters as rapier's `LimitImpedance`.
+fn limit_impedance(j: &super::mjcf::JointLimitParams) -> LimitImpedance {
+    let ([timeconst, dampratio], [dmin, dmax, width, midpoint, power]) =
+        (j.solreflimit, j.solimplimit);
+    LimitImpedance {
+        timeconst: timeconst as f32,
+        dampratio: dampratio as f32,
+        dmin: dmin as f32,
+        dmax: dmax as f32,
+        width: width as f32,
+        midpoint: midpoint as f32,
+        power: power as f32,
+        // set once the rest pose's inverse inertia is known
+        inv_weight: 0.0,
+    }
+}
+
+/// What `p` sets on the robot itself: every collider's friction rule, how
+/// the multibody takes its Coriolis forces, and the softness of every joint
+/// limit (rigid unless the limits are soft) or MuJoCo's limit model on
+/// every limited hinge.
+fn apply_to_world(w: &mut World, template: &RobotTemplate, p: &PhysicsParams) {
     let rule = combine_rule(p.friction_combine);
     for (_, c) in w.colliders.iter_mut() {
         c.set_friction_combine_rule(rule);
@@ -386,7 +432,9 @@ fn apply_to_world(w: &mut World, p: &PhysicsParams) {
         JointLimits::Soft => {
             SpringCoefficients::new(p.limit_frequency as f32, p.limit_damping_ratio as f32)
         }
-        JointLimits::Hard | JointLimits::Speculative => SpringCoefficients::joint_defaults(),
+        JointLimits::Hard | JointLimits::Speculative | JointLimits::Mujoco => {
+            SpringCoefficients::joint_defaults()
+        }
     };
     let mut multibodies: Vec<MultibodyIndex> = w
         .bodies
@@ -396,9 +444,20 @@ fn apply_to_world(w: &mut World, p: &PhysicsParams) {
     multibodies.dedup();
     for m in multibodies {
         if let Some(mb) = w.multibody_joints.get_multibody_mut(m) {
+            mb.set_explicit_coriolis(p.coriolis == Coriolis::Explicit);
             for i in 0..mb.num_links() {
                 if let Some(l) = mb.link_mut(i) {
                     l.joint.data.softness = softness;
+                    l.joint.data.limit_impedance = None;
+                }
+            }
+        }
+    }
+    if p.joint_limits == JointLimits::Mujoco {
+        for &(jh, imp) in &template.limit_impedances {
+            if let Some((mb, link_id)) = w.multibody_joints.get_mut(jh) {
+                if let Some(l) = mb.link_mut(link_id) {
+                    l.joint.data.limit_impedance = Some(imp);
                 }
             }
         }
@@ -423,7 +482,7 @@ impl Sim {
     /// A fresh copy of the robot at rest, with no ground yet.
     pub fn new(template: &RobotTemplate, p: PhysicsParams) -> Self {
         let mut world = template.world.clone();
-        apply_to_world(&mut world, &p);
+        apply_to_world(&mut world, template, &p);
         let static_body = world.bodies.insert(RigidBodyBuilder::fixed().build());
         Self {
             world,
@@ -789,6 +848,8 @@ impl Sim {
             broad_phase: s.broad_phase,
             narrow_phase: s.narrow_phase,
         };
+        // the limit model is not in the bytes (rapier's format is kept)
+        apply_to_world(&mut sim.world, template, &p);
         sim.soft = s.soft;
         sim.statics = s.statics;
         sim.static_body = s.static_body;
@@ -851,6 +912,44 @@ mod tests {
         assert!(spec < 0.5 * plain, "speculative {spec} vs plain {plain}");
         // The joint is not held short of the limit.
         assert!(reached > hi - 0.05 * 2.0 * hi, "reached {reached} of {hi}");
+    }
+
+    /// The limit model and the Coriolis setting are not in a snapshot's
+    /// bytes (rapier's format is kept): a restored Sim must set them again
+    /// and continue bit for bit.
+    #[test]
+    fn a_restored_sim_keeps_mujoco_limits_and_explicit_coriolis() {
+        let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
+        let p = PhysicsParams {
+            joint_limits: JointLimits::Mujoco,
+            coriolis: Coriolis::Explicit,
+            solver_iterations: 4,
+            ..PhysicsParams::fast()
+        };
+        let gear = t.actuators[0].gear;
+        let mut a = Sim::new(&t, p);
+        for _ in 0..10 {
+            a.step(&t, &[gear]);
+        }
+        let mut b = Sim::from_snapshot(&t, p, &a.snapshot().unwrap()).unwrap();
+        // what forgetting them would step: rigid limits, implicit Coriolis
+        let forgot = PhysicsParams {
+            joint_limits: JointLimits::Hard,
+            coriolis: Coriolis::Implicit,
+            ..p
+        };
+        let mut c = Sim::from_snapshot(&t, forgot, &a.snapshot().unwrap()).unwrap();
+        let (mut qa, mut qb, mut qc) = (vec![], vec![], vec![]);
+        for _ in 0..10 {
+            a.step(&t, &[-gear]);
+            b.step(&t, &[-gear]);
+            c.step(&t, &[-gear]);
+            qa.push(a.joint_state(&t.actuators[0]).0.to_bits());
+            qb.push(b.joint_state(&t.actuators[0]).0.to_bits());
+            qc.push(c.joint_state(&t.actuators[0]).0.to_bits());
+        }
+        assert_eq!(qa, qb);
+        assert_ne!(qa, qc);
     }
 
     #[test]

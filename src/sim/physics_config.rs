@@ -6,7 +6,7 @@
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
-use super::physics_params::{FrictionCombine, JointLimits, PhysicsParams, Profile};
+use super::physics_params::{Coriolis, FrictionCombine, JointLimits, PhysicsParams, Profile};
 
 /// `[physics]`: every key but `profile` overrides one factor of it.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -18,7 +18,7 @@ pub struct PhysicsConfig {
     pub substeps: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub solver_iterations: Option<usize>,
-    /// "hard" | "speculative" | "soft"
+    /// "hard" | "speculative" | "soft" | "mujoco"
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub joint_limits: Option<JointLimits>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -36,6 +36,9 @@ pub struct PhysicsConfig {
     pub friction_combine: Option<FrictionCombine>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub self_contacts: Option<bool>,
+    /// "implicit" | "explicit"
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub coriolis: Option<Coriolis>,
 }
 
 /// Largest substep and solver-iteration counts a config may ask for.
@@ -65,7 +68,8 @@ impl PhysicsConfig {
             contact_damping_ratio,
             prediction_distance,
             friction_combine,
-            self_contacts
+            self_contacts,
+            coriolis
         );
         p
     }
@@ -85,6 +89,7 @@ impl PhysicsConfig {
             prediction_distance: Some(p.prediction_distance),
             friction_combine: Some(p.friction_combine),
             self_contacts: Some(p.self_contacts),
+            coriolis: Some(p.coriolis),
         }
     }
 
@@ -169,7 +174,7 @@ impl PhysicsConfig {
         let p = self.params();
         format!(
             "profile {}, {} substeps × {} iterations, {:?} limits ({} Hz, ζ {}), contacts {} Hz ζ {}, \
-             prediction {} m, {:?} friction, self contacts {}",
+             prediction {} m, {:?} friction, self contacts {}, {:?} Coriolis",
             self.profile.name(),
             p.substeps,
             p.solver_iterations,
@@ -180,7 +185,8 @@ impl PhysicsConfig {
             p.contact_damping_ratio,
             p.prediction_distance,
             p.friction_combine,
-            p.self_contacts
+            p.self_contacts,
+            p.coriolis
         )
     }
 }

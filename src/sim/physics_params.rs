@@ -17,9 +17,15 @@ pub enum JointLimits {
     /// torque that would carry the joint past a limit within this control
     /// step is cut to the one that lands it there.
     Speculative,
-    /// A spring–damper past the range, as MuJoCo's soft limits: rapier's
-    /// limit constraint with `limit_frequency` / `limit_damping_ratio`.
+    /// A spring–damper past the range: rapier's limit constraint with
+    /// `limit_frequency` / `limit_damping_ratio`.
     Soft,
+    /// MuJoCo's soft limits as MuJoCo solves them: each hinge's
+    /// solreflimit / solimplimit (the UNIMAL files: 0.02 / 1 and
+    /// "0 0.99 0.01"), an impedance that rises from 0 at the boundary and
+    /// cancels that share of the acceleration into the limit
+    /// (`rapier3d::dynamics::LimitImpedance`, vendor/rapier3d/PATCHED.md).
+    Mujoco,
 }
 
 /// How the friction of two touching geoms combines.
@@ -30,6 +36,21 @@ pub enum FrictionCombine {
     Average,
     /// MuJoCo's (geoms of equal priority): the larger of the two.
     Max,
+}
+
+/// How a robot's Coriolis and gyroscopic forces enter a step.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Coriolis {
+    /// rapier's semi-implicit terms, in a mass matrix for free motion that
+    /// differs from the one constraints are solved with: a large internal
+    /// torque held by a constraint (a motor pressing a joint into its
+    /// limit) leaves a spurious torque on the torso that grows with its
+    /// angular velocity (tests/env_limit_mujoco.rs).
+    Implicit,
+    /// Explicit forces and one mass matrix for both, as MuJoCo's Euler
+    /// integrator (`Multibody::set_explicit_coriolis`, vendor/rapier3d).
+    Explicit,
 }
 
 /// Solver settings per control step.
@@ -60,6 +81,7 @@ pub struct PhysicsParams {
     /// Collide robot bodies with each other (parent–child pairs never:
     /// Metamorph filters them). Off is a solver study only.
     pub self_contacts: bool,
+    pub coriolis: Coriolis,
 }
 
 /// The named settings a `[physics]` section starts from.
@@ -129,6 +151,7 @@ impl PhysicsParams {
             prediction_distance: 0.02,
             friction_combine: FrictionCombine::Average,
             self_contacts: true,
+            coriolis: Coriolis::Implicit,
         }
     }
 }

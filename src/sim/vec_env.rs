@@ -644,8 +644,9 @@ impl VecEnv {
 /// contacts filtered and Metamorph's fall height, so a state saved under
 /// the older physics must not be resumed as if it were this one. 4: every
 /// physics setting (`PhysicsParams`) instead of four of them; format 3 is
-/// still read (its four settings are the `fast` profile's or not).
-pub const SNAPSHOT_FORMAT: u32 = 4;
+/// still read (its four settings are the `fast` profile's or not). 5: the
+/// Coriolis setting; format 4 is read as implicit Coriolis, as it ran.
+pub const SNAPSHOT_FORMAT: u32 = 5;
 
 /// A ChaCha8 stream exactly: seed, stream and position.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -713,6 +714,71 @@ struct VecEnvState {
     obs_mask: Vec<f32>,
     act_mask: Vec<f32>,
     hfield: Vec<f32>,
+}
+
+/// `PhysicsParams` as format 4 wrote it: without `coriolis`.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct PhysicsParamsV4 {
+    substeps: usize,
+    solver_iterations: usize,
+    joint_limits: super::physics::JointLimits,
+    limit_frequency: f64,
+    limit_damping_ratio: f64,
+    contact_frequency: f64,
+    contact_damping_ratio: f64,
+    prediction_distance: f64,
+    friction_combine: super::physics::FrictionCombine,
+    self_contacts: bool,
+}
+
+/// Format 4's layout: the same but for the physics.
+#[derive(serde::Deserialize)]
+#[cfg_attr(test, derive(serde::Serialize))]
+struct VecEnvStateV4 {
+    format: u32,
+    task: String,
+    params: PhysicsParamsV4,
+    robot_names: Vec<String>,
+    weights: Vec<f64>,
+    unstable_episodes: u64,
+    slots: Vec<SlotState>,
+    obs: Vec<f32>,
+    obs_mask: Vec<f32>,
+    act_mask: Vec<f32>,
+    hfield: Vec<f32>,
+}
+
+impl VecEnvStateV4 {
+    /// Format 4 was written with rapier's implicit Coriolis terms.
+    fn upgrade(self) -> VecEnvState {
+        let p = self.params;
+        let params = PhysicsParams {
+            substeps: p.substeps,
+            solver_iterations: p.solver_iterations,
+            joint_limits: p.joint_limits,
+            limit_frequency: p.limit_frequency,
+            limit_damping_ratio: p.limit_damping_ratio,
+            contact_frequency: p.contact_frequency,
+            contact_damping_ratio: p.contact_damping_ratio,
+            prediction_distance: p.prediction_distance,
+            friction_combine: p.friction_combine,
+            self_contacts: p.self_contacts,
+            coriolis: super::physics::Coriolis::Implicit,
+        };
+        VecEnvState {
+            format: self.format,
+            task: self.task,
+            params,
+            robot_names: self.robot_names,
+            weights: self.weights,
+            unstable_episodes: self.unstable_episodes,
+            slots: self.slots,
+            obs: self.obs,
+            obs_mask: self.obs_mask,
+            act_mask: self.act_mask,
+            hfield: self.hfield,
+        }
+    }
 }
 
 /// Format 3's layout: the same but for four physics settings (substeps,
@@ -828,11 +894,14 @@ impl VecEnv {
             SNAPSHOT_FORMAT => {
                 bincode::deserialize(bytes).context("saved environment state is malformed")?
             }
+            4 => bincode::deserialize::<VecEnvStateV4>(bytes)
+                .context("saved environment state (format 4) is malformed")?
+                .upgrade(),
             3 => bincode::deserialize::<VecEnvStateV3>(bytes)
                 .context("saved environment state (format 3) is malformed")?
                 .upgrade(),
             f => bail!(
-                "saved environment state has format {f}, this build reads 3 and {SNAPSHOT_FORMAT}"
+                "saved environment state has format {f}, this build reads 3 to {SNAPSHOT_FORMAT}"
             ),
         };
         let task = format!("{:?}", self.task);
@@ -979,6 +1048,62 @@ mod tests {
         bad[..4].copy_from_slice(&2u32.to_le_bytes());
         let e = format!("{:#}", b.restore(&bad).unwrap_err());
         assert!(e.contains("format 2"), "{e}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+
+    /// A VecEnv's snapshot rewritten in format 4's layout (no Coriolis).
+    fn as_format_4(bytes: &[u8]) -> Vec<u8> {
+        let s: VecEnvState = bincode::deserialize(bytes).unwrap();
+        let p = s.params;
+        bincode::serialize(&VecEnvStateV4 {
+            format: 4,
+            task: s.task,
+            params: PhysicsParamsV4 {
+                substeps: p.substeps,
+                solver_iterations: p.solver_iterations,
+                joint_limits: p.joint_limits,
+                limit_frequency: p.limit_frequency,
+                limit_damping_ratio: p.limit_damping_ratio,
+                contact_frequency: p.contact_frequency,
+                contact_damping_ratio: p.contact_damping_ratio,
+                prediction_distance: p.prediction_distance,
+                friction_combine: p.friction_combine,
+                self_contacts: p.self_contacts,
+            },
+            robot_names: s.robot_names,
+            weights: s.weights,
+            unstable_episodes: s.unstable_episodes,
+            slots: s.slots,
+            obs: s.obs,
+            obs_mask: s.obs_mask,
+            act_mask: s.act_mask,
+            hfield: s.hfield,
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn format_4_states_restore_with_implicit_coriolis_only() {
+        let d = std::env::temp_dir().join(format!("morphadapt-v4state-{}", std::process::id()));
+        let files = super::super::generate::write_random(1, 3, &d).unwrap();
+        let fast = PhysicsParams::fast();
+        let mut a = VecEnv::with_params(&files, TaskKind::Flat, 2, 5, fast).unwrap();
+        a.step(&vec![0.3; 2 * ACT_SLOTS]);
+        let v4 = as_format_4(&a.snapshot().unwrap());
+        let mut b = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, fast).unwrap();
+        b.restore(&v4).unwrap();
+        let (sa, sb) = (
+            a.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
+            b.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
+        );
+        assert_eq!(sa, sb);
+        let explicit = PhysicsParams {
+            coriolis: super::super::physics::Coriolis::Explicit,
+            ..fast
+        };
+        let mut c = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, explicit).unwrap();
+        let e = format!("{:#}", c.restore(&v4).unwrap_err());
+        assert!(e.contains("physics"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }
 
