@@ -419,10 +419,9 @@ fn limit_impedance(j: &super::mjcf::JointLimitParams) -> LimitImpedance {
     }
 }
 
-/// What `p` sets on the robot itself: every collider's friction rule, how
-/// the multibody takes its Coriolis forces, and the softness of every joint
-/// limit (rigid unless the limits are soft) or MuJoCo's limit model on
-/// every limited hinge.
+/// What `p` sets on the robot itself: every collider's friction rule and
+/// the softness of every joint limit (rigid unless the limits are soft),
+/// then what a saved world does not carry (`apply_unsaved`).
 fn apply_to_world(w: &mut World, template: &RobotTemplate, p: &PhysicsParams) {
     let rule = combine_rule(p.friction_combine);
     for (_, c) in w.colliders.iter_mut() {
@@ -436,18 +435,28 @@ fn apply_to_world(w: &mut World, template: &RobotTemplate, p: &PhysicsParams) {
             SpringCoefficients::joint_defaults()
         }
     };
-    let mut multibodies: Vec<MultibodyIndex> = w
-        .bodies
-        .iter()
-        .filter_map(|(h, _)| w.multibody_joints.rigid_body_link(h).map(|l| l.multibody))
-        .collect();
-    multibodies.dedup();
-    for m in multibodies {
+    for m in multibodies(w) {
+        if let Some(mb) = w.multibody_joints.get_multibody_mut(m) {
+            for i in 0..mb.num_links() {
+                if let Some(l) = mb.link_mut(i) {
+                    l.joint.data.softness = softness;
+                }
+            }
+        }
+    }
+    apply_unsaved(w, template, p);
+}
+
+/// What rapier's serialised world leaves out, set again on every restore:
+/// how the multibody takes its Coriolis forces and MuJoCo's limit model on
+/// every limited hinge (or none). Touches no collider, so a restored world
+/// keeps the bytes it was saved with.
+fn apply_unsaved(w: &mut World, template: &RobotTemplate, p: &PhysicsParams) {
+    for m in multibodies(w) {
         if let Some(mb) = w.multibody_joints.get_multibody_mut(m) {
             mb.set_explicit_coriolis(p.coriolis == Coriolis::Explicit);
             for i in 0..mb.num_links() {
                 if let Some(l) = mb.link_mut(i) {
-                    l.joint.data.softness = softness;
                     l.joint.data.limit_impedance = None;
                 }
             }
@@ -462,6 +471,17 @@ fn apply_to_world(w: &mut World, template: &RobotTemplate, p: &PhysicsParams) {
             }
         }
     }
+}
+
+/// The world's multibodies (the robot is one).
+fn multibodies(w: &World) -> Vec<MultibodyIndex> {
+    let mut m: Vec<MultibodyIndex> = w
+        .bodies
+        .iter()
+        .filter_map(|(h, _)| w.multibody_joints.rigid_body_link(h).map(|l| l.multibody))
+        .collect();
+    m.dedup();
+    m
 }
 
 /// A stepping rapier world for one environment.
@@ -848,8 +868,8 @@ impl Sim {
             broad_phase: s.broad_phase,
             narrow_phase: s.narrow_phase,
         };
-        // the limit model is not in the bytes (rapier's format is kept)
-        apply_to_world(&mut sim.world, template, &p);
+        // the limit model and Coriolis setting are not in the bytes
+        apply_unsaved(&mut sim.world, template, &p);
         sim.soft = s.soft;
         sim.statics = s.statics;
         sim.static_body = s.static_body;
