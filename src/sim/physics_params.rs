@@ -96,21 +96,29 @@ pub enum Profile {
     /// limits, rapier's contact defaults: the physics of every run before
     /// the profiles existed, about as fast as MuJoCo.
     Fast,
+    /// MuJoCo's step as far as rapier has it: 4 solver iterations (its
+    /// 0.005 s), its soft joint limits, explicit Coriolis forces and its
+    /// default contact softness as a spring. Of the settings measured, the
+    /// one whose trained policies keep the most return in MuJoCo
+    /// (docs/FIDELITY.md), at about half `fast`'s speed.
+    Mujoco,
 }
 
 impl Profile {
-    pub const NAMES: [&'static str; 2] = ["default", "fast"];
+    pub const NAMES: [&'static str; 3] = ["default", "fast", "mujoco"];
 
     pub fn name(self) -> &'static str {
         match self {
             Profile::Default => "default",
             Profile::Fast => "fast",
+            Profile::Mujoco => "mujoco",
         }
     }
 
     pub fn params(self) -> PhysicsParams {
         match self {
             Profile::Fast => PhysicsParams::fast(),
+            Profile::Mujoco => PhysicsParams::mujoco(),
             Profile::Default => PhysicsParams::fast(),
         }
     }
@@ -156,6 +164,24 @@ impl PhysicsParams {
     }
 }
 
+impl PhysicsParams {
+    /// The `mujoco` profile: `fast` with MuJoCo's 0.005 s step (4 solver
+    /// iterations), its limit model, explicit Coriolis forces and its
+    /// contact softness (8.38 Hz, ζ 1). Closed loop in MuJoCo (quick config,
+    /// 0.6M env steps, 2 seeds) its policies keep 82 % and 60 % of their
+    /// return against 48 % and 72 % for `fast`'s.
+    pub fn mujoco() -> Self {
+        Self {
+            solver_iterations: 4,
+            joint_limits: JointLimits::Mujoco,
+            coriolis: Coriolis::Explicit,
+            contact_frequency: MUJOCO_CONTACT_HZ,
+            contact_damping_ratio: 1.0,
+            ..Self::fast()
+        }
+    }
+}
+
 /// MuJoCo's solreflimit 0.02 / 1 with solimplimit's dmax 0.99 as a
 /// natural frequency: 1 / (2π · 0.99 · 0.02) Hz.
 pub const MUJOCO_LIMIT_HZ: f64 = 8.038_5;
@@ -173,6 +199,30 @@ impl Default for PhysicsParams {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_mujoco_profile_is_fast_with_mujocos_step_limits_coriolis_and_contacts() {
+        let (m, f) = (Profile::Mujoco.params(), PhysicsParams::fast());
+        assert_eq!(Profile::Mujoco.name(), "mujoco");
+        assert_eq!(
+            (m.substeps, m.solver_iterations, m.joint_limits, m.coriolis),
+            (1, 4, JointLimits::Mujoco, Coriolis::Explicit)
+        );
+        assert_eq!(
+            (m.contact_frequency, m.contact_damping_ratio),
+            (8.3766, 1.0)
+        );
+        // everything else as `fast`
+        let back = PhysicsParams {
+            solver_iterations: f.solver_iterations,
+            joint_limits: f.joint_limits,
+            coriolis: f.coriolis,
+            contact_frequency: f.contact_frequency,
+            contact_damping_ratio: f.contact_damping_ratio,
+            ..m
+        };
+        assert_eq!(back, f);
+    }
 
     #[test]
     fn mujoco_frequencies_follow_from_solref_and_solimp() {
