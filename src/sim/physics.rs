@@ -14,8 +14,9 @@
 //! behind them: `physics_params`, docs/FIDELITY.md). Joint limits are
 //! rapier's multibody limits, rigid (with or without a speculative cut in
 //! the actuator torque, `Sim::limit_torque`: rapier's engage only once a
-//! joint is past them) or soft, a spring–damper as MuJoCo's solreflimit /
-//! solimplimit "0 0.99 0.01".
+//! joint is past them), soft (a spring–damper), or MuJoCo's model with each
+//! hinge's solreflimit / solimplimit (`RobotTemplate::limit_impedances`).
+//! Coriolis forces are rapier's semi-implicit ones or explicit, as MuJoCo's.
 //! Self contacts as Metamorph runs MuJoCo: the files disable filterparent,
 //! but Metamorph's loader turns it back on (`modify_xml_attributes` in
 //! metamorph/envs/modules/agent.py, `cfg.XML.FILTER_PARENT = "enable"`), so

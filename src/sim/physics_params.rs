@@ -162,9 +162,7 @@ impl PhysicsParams {
             coriolis: Coriolis::Implicit,
         }
     }
-}
 
-impl PhysicsParams {
     /// The `mujoco` profile: `fast` with MuJoCo's 0.005 s step (4 solver
     /// iterations), its limit model, explicit Coriolis forces and its
     /// contact softness (8.38 Hz, ζ 1). Closed loop in MuJoCo (quick config,

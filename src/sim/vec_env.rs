@@ -698,12 +698,14 @@ struct SlotState {
     reset_noise: f32,
 }
 
+/// The snapshot's layout, generic in how it stores the physics: each
+/// format differs from the current one only there.
 #[derive(serde::Serialize, serde::Deserialize)]
-struct VecEnvState {
+struct EnvStateLayout<P> {
     format: u32,
     task: String,
     /// The physics (must match on restore).
-    params: PhysicsParams,
+    params: P,
     robot_names: Vec<String>,
     weights: Vec<f64>,
     unstable_episodes: u64,
@@ -714,6 +716,33 @@ struct VecEnvState {
     obs_mask: Vec<f32>,
     act_mask: Vec<f32>,
     hfield: Vec<f32>,
+}
+
+/// The current format.
+type VecEnvState = EnvStateLayout<PhysicsParams>;
+/// Format 4: `PhysicsParams` without `coriolis`.
+type VecEnvStateV4 = EnvStateLayout<PhysicsParamsV4>;
+/// Format 3: four physics settings (substeps, solver iterations,
+/// speculative limits, self contacts).
+type VecEnvStateV3 = EnvStateLayout<(usize, usize, bool, bool)>;
+
+impl<P> EnvStateLayout<P> {
+    /// The same state with its physics stored as `f` makes it.
+    fn map_params<Q>(self, f: impl FnOnce(P) -> Q) -> EnvStateLayout<Q> {
+        EnvStateLayout {
+            format: self.format,
+            task: self.task,
+            params: f(self.params),
+            robot_names: self.robot_names,
+            weights: self.weights,
+            unstable_episodes: self.unstable_episodes,
+            slots: self.slots,
+            obs: self.obs,
+            obs_mask: self.obs_mask,
+            act_mask: self.act_mask,
+            hfield: self.hfield,
+        }
+    }
 }
 
 /// `PhysicsParams` as format 4 wrote it: without `coriolis`.
@@ -731,28 +760,10 @@ struct PhysicsParamsV4 {
     self_contacts: bool,
 }
 
-/// Format 4's layout: the same but for the physics.
-#[derive(serde::Deserialize)]
-#[cfg_attr(test, derive(serde::Serialize))]
-struct VecEnvStateV4 {
-    format: u32,
-    task: String,
-    params: PhysicsParamsV4,
-    robot_names: Vec<String>,
-    weights: Vec<f64>,
-    unstable_episodes: u64,
-    slots: Vec<SlotState>,
-    obs: Vec<f32>,
-    obs_mask: Vec<f32>,
-    act_mask: Vec<f32>,
-    hfield: Vec<f32>,
-}
-
 impl VecEnvStateV4 {
     /// Format 4 was written with rapier's implicit Coriolis terms.
     fn upgrade(self) -> VecEnvState {
-        let p = self.params;
-        let params = PhysicsParams {
+        self.map_params(|p| PhysicsParams {
             substeps: p.substeps,
             solver_iterations: p.solver_iterations,
             joint_limits: p.joint_limits,
@@ -764,70 +775,27 @@ impl VecEnvStateV4 {
             friction_combine: p.friction_combine,
             self_contacts: p.self_contacts,
             coriolis: super::physics::Coriolis::Implicit,
-        };
-        VecEnvState {
-            format: self.format,
-            task: self.task,
-            params,
-            robot_names: self.robot_names,
-            weights: self.weights,
-            unstable_episodes: self.unstable_episodes,
-            slots: self.slots,
-            obs: self.obs,
-            obs_mask: self.obs_mask,
-            act_mask: self.act_mask,
-            hfield: self.hfield,
-        }
+        })
     }
-}
-
-/// Format 3's layout: the same but for four physics settings (substeps,
-/// solver iterations, speculative limits, self contacts).
-#[derive(serde::Deserialize)]
-#[cfg_attr(test, derive(serde::Serialize))]
-struct VecEnvStateV3 {
-    format: u32,
-    task: String,
-    params: (usize, usize, bool, bool),
-    robot_names: Vec<String>,
-    weights: Vec<f64>,
-    unstable_episodes: u64,
-    slots: Vec<SlotState>,
-    obs: Vec<f32>,
-    obs_mask: Vec<f32>,
-    act_mask: Vec<f32>,
-    hfield: Vec<f32>,
 }
 
 impl VecEnvStateV3 {
     /// Format 3 was written by the physics that is now the `fast`
     /// profile, with at most these four settings changed.
     fn upgrade(self) -> VecEnvState {
-        let (substeps, solver_iterations, speculative, self_contacts) = self.params;
-        let params = PhysicsParams {
-            substeps,
-            solver_iterations,
-            joint_limits: if speculative {
-                super::physics::JointLimits::Speculative
-            } else {
-                super::physics::JointLimits::Hard
+        self.map_params(
+            |(substeps, solver_iterations, speculative, self_contacts)| PhysicsParams {
+                substeps,
+                solver_iterations,
+                joint_limits: if speculative {
+                    super::physics::JointLimits::Speculative
+                } else {
+                    super::physics::JointLimits::Hard
+                },
+                self_contacts,
+                ..PhysicsParams::fast()
             },
-            self_contacts,
-            ..PhysicsParams::fast()
-        };
-        VecEnvState {
-            format: self.format,
-            task: self.task,
-            params,
-            robot_names: self.robot_names,
-            weights: self.weights,
-            unstable_episodes: self.unstable_episodes,
-            slots: self.slots,
-            obs: self.obs,
-            obs_mask: self.obs_mask,
-            act_mask: self.act_mask,
-            hfield: self.hfield,
-        }
+        )
     }
 }
 
@@ -994,20 +962,9 @@ mod tests {
     /// settings that format kept.
     fn as_format_3(bytes: &[u8], four: (usize, usize, bool, bool)) -> Vec<u8> {
         let s: VecEnvState = bincode::deserialize(bytes).unwrap();
-        bincode::serialize(&VecEnvStateV3 {
-            format: 3,
-            task: s.task,
-            params: four,
-            robot_names: s.robot_names,
-            weights: s.weights,
-            unstable_episodes: s.unstable_episodes,
-            slots: s.slots,
-            obs: s.obs,
-            obs_mask: s.obs_mask,
-            act_mask: s.act_mask,
-            hfield: s.hfield,
-        })
-        .unwrap()
+        let mut v3 = s.map_params(|_| four);
+        v3.format = 3;
+        bincode::serialize(&v3).unwrap()
     }
 
     #[test]
@@ -1054,32 +1011,20 @@ mod tests {
     /// A VecEnv's snapshot rewritten in format 4's layout (no Coriolis).
     fn as_format_4(bytes: &[u8]) -> Vec<u8> {
         let s: VecEnvState = bincode::deserialize(bytes).unwrap();
-        let p = s.params;
-        bincode::serialize(&VecEnvStateV4 {
-            format: 4,
-            task: s.task,
-            params: PhysicsParamsV4 {
-                substeps: p.substeps,
-                solver_iterations: p.solver_iterations,
-                joint_limits: p.joint_limits,
-                limit_frequency: p.limit_frequency,
-                limit_damping_ratio: p.limit_damping_ratio,
-                contact_frequency: p.contact_frequency,
-                contact_damping_ratio: p.contact_damping_ratio,
-                prediction_distance: p.prediction_distance,
-                friction_combine: p.friction_combine,
-                self_contacts: p.self_contacts,
-            },
-            robot_names: s.robot_names,
-            weights: s.weights,
-            unstable_episodes: s.unstable_episodes,
-            slots: s.slots,
-            obs: s.obs,
-            obs_mask: s.obs_mask,
-            act_mask: s.act_mask,
-            hfield: s.hfield,
-        })
-        .unwrap()
+        let mut v4 = s.map_params(|p| PhysicsParamsV4 {
+            substeps: p.substeps,
+            solver_iterations: p.solver_iterations,
+            joint_limits: p.joint_limits,
+            limit_frequency: p.limit_frequency,
+            limit_damping_ratio: p.limit_damping_ratio,
+            contact_frequency: p.contact_frequency,
+            contact_damping_ratio: p.contact_damping_ratio,
+            prediction_distance: p.prediction_distance,
+            friction_combine: p.friction_combine,
+            self_contacts: p.self_contacts,
+        });
+        v4.format = 4;
+        bincode::serialize(&v4).unwrap()
     }
 
     #[test]
