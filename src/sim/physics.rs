@@ -34,7 +34,9 @@ use rapier3d_mjcf::{MjcfContactHooks, MjcfLoaderOptions, MjcfMultibodyOptions, M
 /// Seconds per control step (policy action), as in Metamorph.
 pub const CONTROL_DT: f32 = 0.02;
 
-pub use super::physics_params::{Coriolis, FrictionCombine, JointLimits, PhysicsParams, Profile};
+pub use super::physics_params::{
+    Contacts, Coriolis, FrictionCombine, JointLimits, PhysicsParams, Profile,
+};
 
 /// One actuated hinge: where its torque goes and how its angle is read.
 #[derive(Clone, Debug)]
@@ -100,7 +102,11 @@ pub struct RobotTemplate {
     pub parent_child: Vec<(RigidBodyHandle, RigidBodyHandle)>,
     /// Every limited hinge with its MJCF solreflimit / solimplimit, for
     /// `JointLimits::Mujoco`.
-    pub limit_impedances: Vec<(MultibodyJointHandle, LimitImpedance)>,
+    pub limit_impedances: Vec<(MultibodyJointHandle, MujocoImpedance)>,
+    /// MuJoCo's `body_invweight0` (translational) of each multibody link,
+    /// by link index, at the rest pose: what `contacts = "mujoco"` scales
+    /// a contact's softness by.
+    pub link_inv_weights: Vec<f32>,
 }
 
 impl RobotTemplate {
@@ -295,6 +301,7 @@ impl RobotTemplate {
                 limit_impedances.push((jh, limit_impedance(j)));
             }
         }
+        let mut link_inv_weights = Vec::new();
         if let Some(link) = world.multibody_joints.rigid_body_link(body_handles[0]) {
             let mbi = link.multibody;
             if let Some(mb) = world.multibody_joints.get_multibody_mut(mbi) {
@@ -321,9 +328,13 @@ impl RobotTemplate {
                     }
                 }
             }
+            if let Some(mb) = w.multibody_joints.get_multibody_mut(mbi) {
+                link_inv_weights = mb.translational_inverse_weights(&w.bodies);
+            }
         }
         Ok(Self {
             limit_impedances,
+            link_inv_weights,
             path: path.to_path_buf(),
             name,
             world,
@@ -393,8 +404,25 @@ fn integration_parameters(p: &PhysicsParams) -> IntegrationParameters {
     // is left alone: in 0.36 only CCD (off here) reads it, so it changes
     // nothing (measured: drops and overshoot bit-identical at 0.001 m)
     ip.normalized_prediction_distance = p.prediction_distance as f32;
+    if p.contacts == Contacts::Mujoco {
+        ip.contact_impedance = Some(MUJOCO_CONTACT);
+    }
     ip
 }
+
+/// MuJoCo's default contact parameters (solref 0.02 / 1, solimp 0.9 /
+/// 0.95 / 0.001 / 0.5 / 2): neither the UNIMAL files nor Metamorph's floor
+/// set their own.
+const MUJOCO_CONTACT: MujocoImpedance = MujocoImpedance {
+    timeconst: 0.02,
+    dampratio: 1.0,
+    dmin: 0.9,
+    dmax: 0.95,
+    width: 0.001,
+    midpoint: 0.5,
+    power: 2.0,
+    inv_weight: 0.0,
+};
 
 fn combine_rule(f: FrictionCombine) -> CoefficientCombineRule {
     match f {
@@ -403,11 +431,11 @@ fn combine_rule(f: FrictionCombine) -> CoefficientCombineRule {
     }
 }
 
-/// A hinge's MJCF limit parameters as rapier's `LimitImpedance`.
-fn limit_impedance(j: &super::mjcf::JointLimitParams) -> LimitImpedance {
+/// A hinge's MJCF limit parameters as rapier's `MujocoImpedance`.
+fn limit_impedance(j: &super::mjcf::JointLimitParams) -> MujocoImpedance {
     let ([timeconst, dampratio], [dmin, dmax, width, midpoint, power]) =
         (j.solreflimit, j.solimplimit);
-    LimitImpedance {
+    MujocoImpedance {
         timeconst: timeconst as f32,
         dampratio: dampratio as f32,
         dmin: dmin as f32,
@@ -449,16 +477,23 @@ fn apply_to_world(w: &mut World, template: &RobotTemplate, p: &PhysicsParams) {
 }
 
 /// What rapier's serialised world leaves out, set again on every restore:
-/// how the multibody takes its Coriolis forces and MuJoCo's limit model on
-/// every limited hinge (or none). Touches no collider, so a restored world
+/// how the multibody takes its Coriolis forces, MuJoCo's limit model on
+/// every limited hinge (or none) and the links' weights for MuJoCo's
+/// contacts (or none). Touches no collider, so a restored world
 /// keeps the bytes it was saved with.
 fn apply_unsaved(w: &mut World, template: &RobotTemplate, p: &PhysicsParams) {
     for m in multibodies(w) {
         if let Some(mb) = w.multibody_joints.get_multibody_mut(m) {
             mb.set_explicit_coriolis(p.coriolis == Coriolis::Explicit);
             for i in 0..mb.num_links() {
+                let w = template.link_inv_weights.get(i).copied().unwrap_or(0.0);
                 if let Some(l) = mb.link_mut(i) {
                     l.joint.data.limit_impedance = None;
+                    l.mujoco_inv_weight = if p.contacts == Contacts::Mujoco {
+                        w
+                    } else {
+                        0.0
+                    };
                 }
             }
         }
@@ -869,7 +904,8 @@ impl Sim {
             broad_phase: s.broad_phase,
             narrow_phase: s.narrow_phase,
         };
-        // the limit model and Coriolis setting are not in the bytes
+        // the limit model, Coriolis setting and contact weights are not in
+        // the bytes
         apply_unsaved(&mut sim.world, template, &p);
         sim.soft = s.soft;
         sim.statics = s.statics;
@@ -938,6 +974,43 @@ mod tests {
     /// The limit model and the Coriolis setting are not in a snapshot's
     /// bytes (rapier's format is kept): a restored Sim must set them again
     /// and continue bit for bit.
+    #[test]
+    fn a_restored_sim_keeps_mujoco_contacts() {
+        let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
+        assert!(t.link_inv_weights.iter().all(|w| *w > 0.0));
+        let p = PhysicsParams {
+            contacts: Contacts::Mujoco,
+            ..PhysicsParams::mujoco()
+        };
+        let floor = || {
+            ColliderBuilder::halfspace(rapier3d::na::Unit::new_unchecked(Vector::Z))
+                .friction(0.7)
+                .build()
+        };
+        let gear = t.actuators[0].gear;
+        let mut a = Sim::new(&t, p);
+        a.add_static(floor());
+        // the limb lands after about 17 steps
+        for _ in 0..25 {
+            a.step(&t, &[0.2 * gear]);
+        }
+        let restore = |p: PhysicsParams| Sim::from_snapshot(&t, p, &a.snapshot().unwrap()).unwrap();
+        let mut b = restore(p);
+        let mut c = restore(PhysicsParams {
+            contacts: Contacts::Spring,
+            ..p
+        });
+        let (mut za, mut zb, mut zc) = (vec![], vec![], vec![]);
+        for _ in 0..10 {
+            for (s, z) in [(&mut a, &mut za), (&mut b, &mut zb), (&mut c, &mut zc)] {
+                s.step(&t, &[-0.5 * gear]);
+                z.push(s.world.bodies[t.torso()].translation().z.to_bits());
+            }
+        }
+        assert_eq!(za, zb);
+        assert_ne!(za, zc);
+    }
+
     #[test]
     fn a_restored_sim_keeps_mujoco_limits_and_explicit_coriolis() {
         let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();

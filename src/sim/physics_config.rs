@@ -6,7 +6,9 @@
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
-use super::physics_params::{Coriolis, FrictionCombine, JointLimits, PhysicsParams, Profile};
+use super::physics_params::{
+    Contacts, Coriolis, FrictionCombine, JointLimits, PhysicsParams, Profile,
+};
 
 /// `[physics]`: every key but `profile` overrides one factor of it.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
@@ -39,6 +41,9 @@ pub struct PhysicsConfig {
     /// "implicit" | "explicit"
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub coriolis: Option<Coriolis>,
+    /// "spring" | "mujoco"
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub contacts: Option<Contacts>,
 }
 
 /// Largest substep and solver-iteration counts a config may ask for.
@@ -69,7 +74,8 @@ impl PhysicsConfig {
             prediction_distance,
             friction_combine,
             self_contacts,
-            coriolis
+            coriolis,
+            contacts
         );
         p
     }
@@ -90,6 +96,7 @@ impl PhysicsConfig {
             friction_combine: Some(p.friction_combine),
             self_contacts: Some(p.self_contacts),
             coriolis: Some(p.coriolis),
+            contacts: Some(p.contacts),
         }
     }
 
@@ -159,10 +166,15 @@ impl PhysicsConfig {
     pub fn of_stored(text: &str, origin: &str) -> Result<Self> {
         let v: toml::Table = toml::from_str(text).map_err(|e| anyhow::anyhow!("{origin}: {e}"))?;
         let c = match v.get("physics") {
-            Some(t) => t
-                .clone()
-                .try_into()
-                .map_err(|e| anyhow::anyhow!("{origin}: [physics]: {e}"))?,
+            Some(t) => {
+                let mut c: PhysicsConfig = t
+                    .clone()
+                    .try_into()
+                    .map_err(|e| anyhow::anyhow!("{origin}: [physics]: {e}"))?;
+                // configs written before the key existed ran spring contacts
+                c.contacts.get_or_insert(Contacts::Spring);
+                c
+            }
             None => PhysicsConfig::of_profile(Profile::Fast).explicit(),
         };
         c.validate().with_context(|| origin.to_string())?;
@@ -174,7 +186,7 @@ impl PhysicsConfig {
         let p = self.params();
         format!(
             "profile {}, {} substeps × {} iterations, {:?} limits ({} Hz, ζ {}), contacts {} Hz ζ {}, \
-             prediction {} m, {:?} friction, self contacts {}, {:?} Coriolis",
+             prediction {} m, {:?} friction, self contacts {}, {:?} Coriolis, {:?} contact normals",
             self.profile.name(),
             p.substeps,
             p.solver_iterations,
@@ -186,7 +198,8 @@ impl PhysicsConfig {
             p.prediction_distance,
             p.friction_combine,
             p.self_contacts,
-            p.coriolis
+            p.coriolis,
+            p.contacts
         )
     }
 }
@@ -288,6 +301,27 @@ mod tests {
         assert_eq!(c.params(), PhysicsParams::default());
         let e = PhysicsConfig::of_stored("[physics]\nsubsteps = 0\n", "bad.toml").unwrap_err();
         assert!(format!("{e:#}").contains("bad.toml"));
+    }
+
+    #[test]
+    fn a_stored_config_without_the_contact_model_ran_spring_contacts() {
+        // whatever the profile says today
+        let c = PhysicsConfig::of_stored("[physics]\nprofile = \"mujoco\"\n", "old.toml").unwrap();
+        assert_eq!(c.params().contacts, Contacts::Spring);
+        let c = PhysicsConfig::of_stored(
+            "[physics]\nprofile = \"fast\"\ncontacts = \"mujoco\"\n",
+            "new.toml",
+        )
+        .unwrap();
+        assert_eq!(c.params().contacts, Contacts::Mujoco);
+        let c = PhysicsConfig::of_profile(Profile::Fast)
+            .with_overrides(&["contacts=mujoco".into()], "--physics-set")
+            .unwrap();
+        assert_eq!(c.explicit().contacts, Some(Contacts::Mujoco));
+        let e = PhysicsConfig::of_profile(Profile::Fast)
+            .with_overrides(&["contacts=soft".into()], "--physics-set")
+            .unwrap_err();
+        assert!(format!("{e:#}").contains("contacts"), "{e:#}");
     }
 
     #[test]

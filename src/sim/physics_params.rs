@@ -24,7 +24,7 @@ pub enum JointLimits {
     /// solreflimit / solimplimit (the UNIMAL files: 0.02 / 1 and
     /// "0 0.99 0.01"), an impedance that rises from 0 at the boundary and
     /// cancels that share of the acceleration into the limit
-    /// (`rapier3d::dynamics::LimitImpedance`, vendor/rapier3d/PATCHED.md).
+    /// (`rapier3d::dynamics::MujocoImpedance`, vendor/rapier3d/PATCHED.md).
     Mujoco,
 }
 
@@ -51,6 +51,23 @@ pub enum Coriolis {
     /// Explicit forces and one mass matrix for both, as MuJoCo's Euler
     /// integrator (`Multibody::set_explicit_coriolis`, vendor/rapier3d).
     Explicit,
+}
+
+/// How a contact's normal force is solved.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Contacts {
+    /// rapier's soft contact: a spring–damper on the penetration
+    /// (`contact_frequency`, `contact_damping_ratio`), rigid for points
+    /// that are still apart (speculative contacts).
+    Spring,
+    /// MuJoCo's soft contact with its default solref 0.02 / 1 and solimp
+    /// 0.9 / 0.95 / 0.001: an impedance that cancels that share of the
+    /// acceleration into the ground (so a resting robot sinks a fraction of
+    /// a millimetre, not the spring's millimetres), and no force at all
+    /// before the bodies touch (`rapier3d::dynamics::MujocoImpedance`,
+    /// vendor/rapier3d/PATCHED.md). Friction stays rapier's.
+    Mujoco,
 }
 
 /// Solver settings per control step.
@@ -82,6 +99,9 @@ pub struct PhysicsParams {
     /// Metamorph filters them). Off is a solver study only.
     pub self_contacts: bool,
     pub coriolis: Coriolis,
+    /// The normal force of robot–ground contacts; `contact_frequency` and
+    /// `contact_damping_ratio` apply to `spring` only.
+    pub contacts: Contacts,
 }
 
 /// The named settings a `[physics]` section starts from.
@@ -160,6 +180,7 @@ impl PhysicsParams {
             friction_combine: FrictionCombine::Average,
             self_contacts: true,
             coriolis: Coriolis::Implicit,
+            contacts: Contacts::Spring,
         }
     }
 

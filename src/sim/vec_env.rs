@@ -645,8 +645,9 @@ impl VecEnv {
 /// the older physics must not be resumed as if it were this one. 4: every
 /// physics setting (`PhysicsParams`) instead of four of them; format 3 is
 /// still read (its four settings are the `fast` profile's or not). 5: the
-/// Coriolis setting; format 4 is read as implicit Coriolis, as it ran.
-pub const SNAPSHOT_FORMAT: u32 = 5;
+/// Coriolis setting; format 4 is read as implicit Coriolis, as it ran. 6:
+/// the contact model; format 5 is read as spring contacts.
+pub const SNAPSHOT_FORMAT: u32 = 6;
 
 /// A ChaCha8 stream exactly: seed, stream and position.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -720,7 +721,9 @@ struct EnvStateLayout<P> {
 
 /// The current format.
 type VecEnvState = EnvStateLayout<PhysicsParams>;
-/// Format 4: `PhysicsParams` without `coriolis`.
+/// Format 5: `PhysicsParams` without `contacts`.
+type VecEnvStateV5 = EnvStateLayout<PhysicsParamsV5>;
+/// Format 4: `PhysicsParams` without `contacts` and `coriolis`.
 type VecEnvStateV4 = EnvStateLayout<PhysicsParamsV4>;
 /// Format 3: four physics settings (substeps, solver iterations,
 /// speculative limits, self contacts).
@@ -745,6 +748,13 @@ impl<P> EnvStateLayout<P> {
     }
 }
 
+/// `PhysicsParams` as format 5 wrote it: without `contacts`.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct PhysicsParamsV5 {
+    v4: PhysicsParamsV4,
+    coriolis: super::physics::Coriolis,
+}
+
 /// `PhysicsParams` as format 4 wrote it: without `coriolis`.
 #[derive(serde::Serialize, serde::Deserialize)]
 struct PhysicsParamsV4 {
@@ -760,10 +770,25 @@ struct PhysicsParamsV4 {
     self_contacts: bool,
 }
 
+impl VecEnvStateV5 {
+    /// Format 5 was written with rapier's spring contacts.
+    fn upgrade(self) -> VecEnvState {
+        self.map_params(|p| p.v4.params(p.coriolis))
+    }
+}
+
 impl VecEnvStateV4 {
     /// Format 4 was written with rapier's implicit Coriolis terms.
     fn upgrade(self) -> VecEnvState {
-        self.map_params(|p| PhysicsParams {
+        self.map_params(|p| p.params(super::physics::Coriolis::Implicit))
+    }
+}
+
+impl PhysicsParamsV4 {
+    /// These settings with `coriolis` and spring contacts.
+    fn params(self, coriolis: super::physics::Coriolis) -> PhysicsParams {
+        let p = self;
+        PhysicsParams {
             substeps: p.substeps,
             solver_iterations: p.solver_iterations,
             joint_limits: p.joint_limits,
@@ -774,8 +799,9 @@ impl VecEnvStateV4 {
             prediction_distance: p.prediction_distance,
             friction_combine: p.friction_combine,
             self_contacts: p.self_contacts,
-            coriolis: super::physics::Coriolis::Implicit,
-        })
+            coriolis,
+            contacts: super::physics::Contacts::Spring,
+        }
     }
 }
 
@@ -862,6 +888,9 @@ impl VecEnv {
             SNAPSHOT_FORMAT => {
                 bincode::deserialize(bytes).context("saved environment state is malformed")?
             }
+            5 => bincode::deserialize::<VecEnvStateV5>(bytes)
+                .context("saved environment state (format 5) is malformed")?
+                .upgrade(),
             4 => bincode::deserialize::<VecEnvStateV4>(bytes)
                 .context("saved environment state (format 4) is malformed")?
                 .upgrade(),
@@ -1008,10 +1037,9 @@ mod tests {
         std::fs::remove_dir_all(&d).ok();
     }
 
-    /// A VecEnv's snapshot rewritten in format 4's layout (no Coriolis).
-    fn as_format_4(bytes: &[u8]) -> Vec<u8> {
-        let s: VecEnvState = bincode::deserialize(bytes).unwrap();
-        let mut v4 = s.map_params(|p| PhysicsParamsV4 {
+    /// Format 4's physics: the current settings without Coriolis and contacts.
+    fn v4_params(p: PhysicsParams) -> PhysicsParamsV4 {
+        PhysicsParamsV4 {
             substeps: p.substeps,
             solver_iterations: p.solver_iterations,
             joint_limits: p.joint_limits,
@@ -1022,9 +1050,51 @@ mod tests {
             prediction_distance: p.prediction_distance,
             friction_combine: p.friction_combine,
             self_contacts: p.self_contacts,
-        });
+        }
+    }
+
+    /// A VecEnv's snapshot rewritten in format 4's layout (no Coriolis).
+    fn as_format_4(bytes: &[u8]) -> Vec<u8> {
+        let s: VecEnvState = bincode::deserialize(bytes).unwrap();
+        let mut v4 = s.map_params(v4_params);
         v4.format = 4;
         bincode::serialize(&v4).unwrap()
+    }
+
+    /// A VecEnv's snapshot rewritten in format 5's layout (no contact model).
+    fn as_format_5(bytes: &[u8]) -> Vec<u8> {
+        let s: VecEnvState = bincode::deserialize(bytes).unwrap();
+        let mut v5 = s.map_params(|p| PhysicsParamsV5 {
+            v4: v4_params(p),
+            coriolis: p.coriolis,
+        });
+        v5.format = 5;
+        bincode::serialize(&v5).unwrap()
+    }
+
+    #[test]
+    fn format_5_states_restore_with_spring_contacts_only() {
+        let d = std::env::temp_dir().join(format!("morphadapt-v5state-{}", std::process::id()));
+        let files = super::super::generate::write_random(1, 3, &d).unwrap();
+        let p = PhysicsParams::mujoco();
+        let mut a = VecEnv::with_params(&files, TaskKind::Flat, 2, 5, p).unwrap();
+        a.step(&vec![0.3; 2 * ACT_SLOTS]);
+        let v5 = as_format_5(&a.snapshot().unwrap());
+        let mut b = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, p).unwrap();
+        b.restore(&v5).unwrap();
+        let (sa, sb) = (
+            a.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
+            b.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
+        );
+        assert_eq!(sa, sb);
+        let mujoco_contacts = PhysicsParams {
+            contacts: super::super::physics::Contacts::Mujoco,
+            ..p
+        };
+        let mut c = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, mujoco_contacts).unwrap();
+        let e = format!("{:#}", c.restore(&v5).unwrap_err());
+        assert!(e.contains("physics"), "{e}");
+        std::fs::remove_dir_all(&d).ok();
     }
 
     #[test]
