@@ -12,13 +12,9 @@ step.
 
 Usage: pip install mujoco==4.0.1; scripts/contact_reference_mujoco.py [--out PATH]
 """
-import argparse
-import json
-import os
-
 import mujoco
 
-from mj_common import FLOOR, FRAME_SKIP
+from mj_common import FLOOR, FRAME_SKIP, reference_out, save_reference
 
 HEAD = """<mujoco model="unimal">
   <compiler angle="degree"/>
@@ -105,22 +101,14 @@ def run(xml, acts):
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    here = os.path.dirname(os.path.abspath(__file__))
-    ap.add_argument("--out", default=os.path.join(here, "..", "tests", "data", "contact_reference.json"))
-    args = ap.parse_args()
+    out = reference_out("contact_reference.json", __doc__)
     acts = actions()
-    out = {"mujoco": mujoco.__version__, "control_dt": 0.02, "actions": acts, "cases": []}
+    cases = []
     for name, xml in CASES:
         z, x = run(xml, acts)
-        out["cases"].append({"name": name, "xml": xml, "z": z, "x": x})
+        cases.append({"name": name, "xml": xml, "z": z, "x": x})
         print(f"{name}: torso z at rest {z[39]:.5f} m, min {min(z):.5f}, max {max(z):.5f}; x end {x[-1]:.4f}")
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(out, f, indent=1)
-        f.write("\n")
-    os.replace(tmp, args.out)
-    print(f"wrote {args.out}")
+    save_reference(out, acts, cases)
 
 
 if __name__ == "__main__":

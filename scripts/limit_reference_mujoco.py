@@ -12,14 +12,10 @@ actions and the hinge angle and velocity after every control step.
 
 Usage: pip install mujoco==4.0.1; scripts/limit_reference_mujoco.py [--out PATH]
 """
-import argparse
-import json
-import os
-
 import mujoco
 import numpy as np
 
-from mj_common import FRAME_SKIP
+from mj_common import FRAME_SKIP, reference_out, save_reference
 
 ROBOT = """<mujoco model="unimal">
   <compiler angle="degree"/>
@@ -68,24 +64,16 @@ def run(xml, acts):
 
 
 def main():
-    ap = argparse.ArgumentParser()
-    here = os.path.dirname(os.path.abspath(__file__))
-    ap.add_argument("--out", default=os.path.join(here, "..", "tests", "data", "limit_reference.json"))
-    args = ap.parse_args()
+    out = reference_out("limit_reference.json", __doc__)
     acts = actions()
-    out = {"mujoco": mujoco.__version__, "control_dt": 0.02, "actions": acts, "cases": []}
+    cases = []
     for name, c in CASES:
         xml = ROBOT.format(**c)
         q, v = run(xml, acts)
-        out["cases"].append({"name": name, "xml": xml, "q": q, "v": v})
+        cases.append({"name": name, "xml": xml, "q": q, "v": v})
         hi = np.deg2rad(30)
         print(f"{name}: max q past the limit {max(q) - hi:.4f} rad, min {min(q) + hi:.4f}")
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as f:
-        json.dump(out, f, indent=1)
-        f.write("\n")
-    os.replace(tmp, args.out)
-    print(f"wrote {args.out}")
+    save_reference(out, acts, cases)
 
 
 if __name__ == "__main__":

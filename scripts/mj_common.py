@@ -141,3 +141,26 @@ def ours_rollout(binary, path, steps, extra=()):
     if out.returncode != 0:
         raise RuntimeError(f"{path}: {out.stderr.strip()}")
     return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def reference_out(name, doc):
+    """The --out of a script that writes a reference file for the Rust
+    tests: tests/data/NAME by default."""
+    import argparse
+
+    default = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "tests", "data", name)
+    ap = argparse.ArgumentParser(description=doc)
+    ap.add_argument("--out", default=default)
+    return ap.parse_args().out
+
+
+def save_reference(path, actions, cases):
+    """Writes {mujoco, control_dt, actions, cases} to path (temp file, then rename)."""
+    out = {"mujoco": mujoco.__version__, "control_dt": CONTROL_DT, "actions": actions, "cases": cases}
+    tmp = path + ".tmp"
+    with open(tmp, "w") as f:
+        json.dump(out, f, indent=1)
+        f.write("\n")
+    os.replace(tmp, path)
+    print(f"wrote {path}")
+

@@ -7,27 +7,16 @@
 //! difference left is the contact model; rapier's spring contacts at
 //! MuJoCo's softness are compared too and must be further off.
 
+mod mujoco_reference;
+
 use morphadapt::sim::physics::{
     Contacts, Coriolis, JointLimits, PhysicsParams, RobotTemplate, Sim,
 };
 use morphadapt::sim::physics_params::MUJOCO_CONTACT_HZ;
 use morphadapt::sim::task::GROUND_FRICTION;
+use mujoco_reference::{floats, reference, worst};
 use rapier3d::prelude::*;
-use serde_json::Value;
 use std::path::Path;
-
-fn reference() -> Value {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/contact_reference.json");
-    serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
-}
-
-fn floats(v: &Value) -> Vec<f32> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap() as f32)
-        .collect()
-}
 
 /// Torso height and forward position after every control step of
 /// `actions` (the same action on every motor), on a flat floor.
@@ -50,13 +39,6 @@ fn trajectory(xml: &str, p: PhysicsParams, actions: &[f32]) -> (Vec<f32>, Vec<f3
     (z, x)
 }
 
-fn worst(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
-
 /// MuJoCo's step (4 × 0.005 s, its limits, explicit Coriolis) with the
 /// given contact model.
 fn with_contacts(contacts: Contacts) -> PhysicsParams {
@@ -70,7 +52,7 @@ fn with_contacts(contacts: Contacts) -> PhysicsParams {
 
 #[test]
 fn mujoco_contacts_follow_mujoco_trajectories() {
-    let r = reference();
+    let r = reference("contact_reference.json");
     let actions = floats(&r["actions"]);
     // the robots have settled by then: the resting height
     let rest = 39;

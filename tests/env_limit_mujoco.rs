@@ -7,22 +7,11 @@
 //! be far off, so the agreement is the limit model's. All of it with
 //! explicit Coriolis forces, as MuJoCo integrates them.
 
+mod mujoco_reference;
+
 use morphadapt::sim::physics::{Coriolis, JointLimits, PhysicsParams, RobotTemplate, Sim};
-use serde_json::Value;
+use mujoco_reference::{floats, reference, worst};
 use std::path::Path;
-
-fn reference() -> Value {
-    let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/limit_reference.json");
-    serde_json::from_str(&std::fs::read_to_string(&p).unwrap()).unwrap()
-}
-
-fn floats(v: &Value) -> Vec<f32> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap() as f32)
-        .collect()
-}
 
 /// Hinge angle after every control step of `actions`.
 fn angles(xml: &str, p: PhysicsParams, actions: &[f32]) -> Vec<f32> {
@@ -38,14 +27,6 @@ fn angles(xml: &str, p: PhysicsParams, actions: &[f32]) -> Vec<f32> {
         .collect()
 }
 
-/// The largest |q − q_mujoco| (rad) over the trajectory.
-fn worst(a: &[f32], b: &[f32]) -> f32 {
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
-}
-
 /// MuJoCo's step: 4 × 0.005 s per control step.
 fn mujoco_steps(joint_limits: JointLimits) -> PhysicsParams {
     PhysicsParams {
@@ -59,7 +40,7 @@ fn mujoco_steps(joint_limits: JointLimits) -> PhysicsParams {
 
 #[test]
 fn mujoco_limits_follow_mujoco_trajectories() {
-    let r = reference();
+    let r = reference("limit_reference.json");
     let actions = floats(&r["actions"]);
     for case in r["cases"].as_array().unwrap() {
         let name = case["name"].as_str().unwrap();
@@ -92,7 +73,7 @@ fn mujoco_limits_follow_mujoco_trajectories() {
 /// itself); with the explicit ones it stays below 0.5 rad/s (MuJoCo: 0.13).
 #[test]
 fn a_joint_held_on_its_limit_does_not_spin_the_torso() {
-    let r = reference();
+    let r = reference("limit_reference.json");
     let xml = r["cases"][0]["xml"].as_str().unwrap();
     let spin = |coriolis: Coriolis| {
         let t = RobotTemplate::from_str(xml, Path::new("one_limb.xml")).unwrap();

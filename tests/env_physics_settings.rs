@@ -8,7 +8,7 @@
 
 use morphadapt::sim::generate;
 use morphadapt::sim::physics::{
-    Coriolis, FrictionCombine, JointLimits, PhysicsParams, RobotTemplate, Sim,
+    Contacts, Coriolis, FrictionCombine, JointLimits, PhysicsParams, RobotTemplate, Sim,
 };
 use morphadapt::sim::task::{Env, TaskKind};
 use rand::SeedableRng;
@@ -58,7 +58,7 @@ fn every_solver_and_contact_setting_changes_a_trajectory() {
         0.0,
         "not deterministic"
     );
-    let variants: [(&str, PhysicsParams); 10] = [
+    let variants: [(&str, PhysicsParams); 11] = [
         (
             "substeps",
             PhysicsParams {
@@ -98,6 +98,13 @@ fn every_solver_and_contact_setting_changes_a_trajectory() {
             "coriolis explicit",
             PhysicsParams {
                 coriolis: Coriolis::Explicit,
+                ..base
+            },
+        ),
+        (
+            "contacts mujoco",
+            PhysicsParams {
+                contacts: Contacts::Mujoco,
                 ..base
             },
         ),
@@ -309,7 +316,7 @@ fn max_friction_rule_takes_the_larger_coefficient() {
 /// and `fast` spelled out with the candidate's three overrides (2 substeps,
 /// soft limits at 30 Hz) steps differently.
 #[test]
-fn default_profile_is_fast() {
+fn default_profile_is_mujoco() {
     use morphadapt::sim::physics_config::PhysicsConfig;
     let t = generated_robot();
     let parse = |text: &str| -> PhysicsParams {
@@ -319,15 +326,15 @@ fn default_profile_is_fast() {
     };
     let default = parse("");
     assert_eq!(default, PhysicsParams::default());
-    assert_eq!(default, parse("profile = \"fast\"\n"));
-    let candidate = parse(
-        "profile = \"fast\"\nsubsteps = 2\njoint_limits = \"soft\"\nlimit_frequency = 30.0\n",
-    );
+    assert_eq!(default, parse("profile = \"mujoco\"\n"));
     let steps = 60;
     let d = trajectory(&t, default, steps);
     assert_eq!(
-        max_diff(&d, &trajectory(&t, PhysicsParams::fast(), steps)),
+        max_diff(&d, &trajectory(&t, PhysicsParams::mujoco(), steps)),
         0.0
     );
-    assert!(max_diff(&d, &trajectory(&t, candidate, steps)) > 1e-4);
+    // and not the fast profile, nor the mujoco one with spring contacts
+    assert!(max_diff(&d, &trajectory(&t, PhysicsParams::fast(), steps)) > 1e-4);
+    let spring = parse("profile = \"mujoco\"\ncontacts = \"spring\"\n");
+    assert!(max_diff(&d, &trajectory(&t, spring, steps)) > 1e-4);
 }

@@ -61,8 +61,10 @@ fn counts_each_state_from_the_files_and_locks() {
         .unwrap()
         .expect("free lock");
     write(&d.run(&ids[3]).join("metrics.jsonl"), "{}\n");
-    // a lock file nobody holds any more: not running
-    drop(lock::try_lock(&d.lock(&ids[4])).unwrap());
+    // a lock file nobody holds any more (its writer died): not running.
+    // Written, not locked and dropped: a process that another test forks
+    // meanwhile would hold an open lock until it execs.
+    write(&d.lock(&ids[4]), "pid 1 host gone\n");
     assert_eq!(run_state(d, &plan.runs[0]), RunState::Done);
     assert_eq!(
         run_state(d, &plan.runs[1]),

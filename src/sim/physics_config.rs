@@ -297,8 +297,16 @@ mod tests {
     fn a_stored_config_without_physics_ran_fast() {
         let c = PhysicsConfig::of_stored("seed = 1\n[env]\ntask = \"flat\"\n", "old.toml").unwrap();
         assert_eq!(c.params(), PhysicsParams::fast());
+        // a stored section without `contacts` was written before the key
+        // existed, by builds whose contacts were all springs
         let c = PhysicsConfig::of_stored("[physics]\nprofile = \"default\"\n", "new.toml").unwrap();
-        assert_eq!(c.params(), PhysicsParams::default());
+        assert_eq!(
+            c.params(),
+            PhysicsParams {
+                contacts: Contacts::Spring,
+                ..PhysicsParams::default()
+            }
+        );
         let e = PhysicsConfig::of_stored("[physics]\nsubsteps = 0\n", "bad.toml").unwrap_err();
         assert!(format!("{e:#}").contains("bad.toml"));
     }

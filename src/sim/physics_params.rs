@@ -99,7 +99,8 @@ pub struct PhysicsParams {
     /// Metamorph filters them). Off is a solver study only.
     pub self_contacts: bool,
     pub coriolis: Coriolis,
-    /// The normal force of robot–ground contacts; `contact_frequency` and
+    /// The normal force of the robot's contacts (with the ground and
+    /// between its own links); `contact_frequency` and
     /// `contact_damping_ratio` apply to `spring` only.
     pub contacts: Contacts,
 }
@@ -109,7 +110,7 @@ pub struct PhysicsParams {
 #[serde(rename_all = "lowercase")]
 pub enum Profile {
     /// The setting that keeps the most of a trained policy's return in
-    /// MuJoCo (docs/FIDELITY.md).
+    /// MuJoCo (docs/FIDELITY.md): today `mujoco`.
     #[default]
     Default,
     /// One rapier step per control step, one solver iteration, speculative
@@ -118,9 +119,9 @@ pub enum Profile {
     Fast,
     /// MuJoCo's step as far as rapier has it: 4 solver iterations (its
     /// 0.005 s), its soft joint limits, explicit Coriolis forces and its
-    /// default contact softness as a spring. Of the settings measured, the
-    /// one whose trained policies keep the most return in MuJoCo
-    /// (docs/FIDELITY.md), at about half `fast`'s speed.
+    /// soft contact normals (friction stays rapier's). Of the settings
+    /// measured, the one whose trained policies keep the most return in
+    /// MuJoCo (docs/FIDELITY.md), at about half `fast`'s speed.
     Mujoco,
 }
 
@@ -139,7 +140,7 @@ impl Profile {
         match self {
             Profile::Fast => PhysicsParams::fast(),
             Profile::Mujoco => PhysicsParams::mujoco(),
-            Profile::Default => PhysicsParams::fast(),
+            Profile::Default => PhysicsParams::mujoco(),
         }
     }
 }
@@ -185,10 +186,10 @@ impl PhysicsParams {
     }
 
     /// The `mujoco` profile: `fast` with MuJoCo's 0.005 s step (4 solver
-    /// iterations), its limit model, explicit Coriolis forces and its
-    /// contact softness (8.38 Hz, ζ 1). Closed loop in MuJoCo (quick config,
-    /// 0.6M env steps, 2 seeds) its policies keep 82 % and 60 % of their
-    /// return against 48 % and 72 % for `fast`'s.
+    /// iterations), its limit model, explicit Coriolis forces and its soft
+    /// contact normals. The spring contacts keep MuJoCo's softness as a
+    /// spring (8.38 Hz, ζ 1), so `contacts = "spring"` on top of it is the
+    /// profile as it was before the contact model (docs/FIDELITY.md).
     pub fn mujoco() -> Self {
         Self {
             solver_iterations: 4,
@@ -196,6 +197,7 @@ impl PhysicsParams {
             coriolis: Coriolis::Explicit,
             contact_frequency: MUJOCO_CONTACT_HZ,
             contact_damping_ratio: 1.0,
+            contacts: Contacts::Mujoco,
             ..Self::fast()
         }
     }
@@ -224,8 +226,20 @@ mod tests {
         let (m, f) = (Profile::Mujoco.params(), PhysicsParams::fast());
         assert_eq!(Profile::Mujoco.name(), "mujoco");
         assert_eq!(
-            (m.substeps, m.solver_iterations, m.joint_limits, m.coriolis),
-            (1, 4, JointLimits::Mujoco, Coriolis::Explicit)
+            (
+                m.substeps,
+                m.solver_iterations,
+                m.joint_limits,
+                m.coriolis,
+                m.contacts
+            ),
+            (
+                1,
+                4,
+                JointLimits::Mujoco,
+                Coriolis::Explicit,
+                Contacts::Mujoco
+            )
         );
         assert_eq!(
             (m.contact_frequency, m.contact_damping_ratio),
@@ -238,6 +252,7 @@ mod tests {
             coriolis: f.coriolis,
             contact_frequency: f.contact_frequency,
             contact_damping_ratio: f.contact_damping_ratio,
+            contacts: f.contacts,
             ..m
         };
         assert_eq!(back, f);

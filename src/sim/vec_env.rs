@@ -1074,52 +1074,49 @@ mod tests {
 
     #[test]
     fn format_5_states_restore_with_spring_contacts_only() {
-        let d = std::env::temp_dir().join(format!("morphadapt-v5state-{}", std::process::id()));
+        // the mujoco profile as format 5 knew it: spring contacts
+        let spring = PhysicsParams {
+            contacts: super::super::physics::Contacts::Spring,
+            ..PhysicsParams::mujoco()
+        };
+        old_format_restores_only_as("v5state", spring, PhysicsParams::mujoco(), as_format_5);
+    }
+
+    /// A state saved with `saved` and rewritten by `downgrade` into an
+    /// older format restores onto a VecEnv with `saved` (which then steps
+    /// exactly as the original) and onto none with `other`.
+    fn old_format_restores_only_as(
+        tag: &str,
+        saved: PhysicsParams,
+        other: PhysicsParams,
+        downgrade: fn(&[u8]) -> Vec<u8>,
+    ) {
+        let d = std::env::temp_dir().join(format!("morphadapt-{tag}-{}", std::process::id()));
         let files = super::super::generate::write_random(1, 3, &d).unwrap();
-        let p = PhysicsParams::mujoco();
-        let mut a = VecEnv::with_params(&files, TaskKind::Flat, 2, 5, p).unwrap();
+        let mut a = VecEnv::with_params(&files, TaskKind::Flat, 2, 5, saved).unwrap();
         a.step(&vec![0.3; 2 * ACT_SLOTS]);
-        let v5 = as_format_5(&a.snapshot().unwrap());
-        let mut b = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, p).unwrap();
-        b.restore(&v5).unwrap();
+        let old = downgrade(&a.snapshot().unwrap());
+        let mut b = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, saved).unwrap();
+        b.restore(&old).unwrap();
         let (sa, sb) = (
             a.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
             b.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
         );
         assert_eq!(sa, sb);
-        let mujoco_contacts = PhysicsParams {
-            contacts: super::super::physics::Contacts::Mujoco,
-            ..p
-        };
-        let mut c = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, mujoco_contacts).unwrap();
-        let e = format!("{:#}", c.restore(&v5).unwrap_err());
+        let mut c = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, other).unwrap();
+        let e = format!("{:#}", c.restore(&old).unwrap_err());
         assert!(e.contains("physics"), "{e}");
         std::fs::remove_dir_all(&d).ok();
     }
 
     #[test]
     fn format_4_states_restore_with_implicit_coriolis_only() {
-        let d = std::env::temp_dir().join(format!("morphadapt-v4state-{}", std::process::id()));
-        let files = super::super::generate::write_random(1, 3, &d).unwrap();
         let fast = PhysicsParams::fast();
-        let mut a = VecEnv::with_params(&files, TaskKind::Flat, 2, 5, fast).unwrap();
-        a.step(&vec![0.3; 2 * ACT_SLOTS]);
-        let v4 = as_format_4(&a.snapshot().unwrap());
-        let mut b = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, fast).unwrap();
-        b.restore(&v4).unwrap();
-        let (sa, sb) = (
-            a.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
-            b.step(&vec![-0.5; 2 * ACT_SLOTS]).reward.clone(),
-        );
-        assert_eq!(sa, sb);
         let explicit = PhysicsParams {
             coriolis: super::super::physics::Coriolis::Explicit,
             ..fast
         };
-        let mut c = VecEnv::with_params(&files, TaskKind::Flat, 2, 9, explicit).unwrap();
-        let e = format!("{:#}", c.restore(&v4).unwrap_err());
-        assert!(e.contains("physics"), "{e}");
-        std::fs::remove_dir_all(&d).ok();
+        old_format_restores_only_as("v4state", fast, explicit, as_format_4);
     }
 
     #[test]
