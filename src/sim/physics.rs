@@ -318,6 +318,7 @@ impl RobotTemplate {
             }
             if let Some(mb) = w.multibody_joints.get_multibody_mut(mbi) {
                 let inv = mb.dof_inverse_inertia(&w.bodies);
+                link_inv_weights = mb.translational_inverse_weights(&w.bodies);
                 for a in &mut actuators {
                     a.rest_inv_inertia = inv.get(a.dof).copied().unwrap_or(0.0);
                 }
@@ -327,9 +328,6 @@ impl RobotTemplate {
                         imp.inv_weight = inv.get(link.assembly_id()).copied().unwrap_or(0.0);
                     }
                 }
-            }
-            if let Some(mb) = w.multibody_joints.get_multibody_mut(mbi) {
-                link_inv_weights = mb.translational_inverse_weights(&w.bodies);
             }
         }
         Ok(Self {
@@ -486,14 +484,13 @@ fn apply_unsaved(w: &mut World, template: &RobotTemplate, p: &PhysicsParams) {
         if let Some(mb) = w.multibody_joints.get_multibody_mut(m) {
             mb.set_explicit_coriolis(p.coriolis == Coriolis::Explicit);
             for i in 0..mb.num_links() {
-                let w = template.link_inv_weights.get(i).copied().unwrap_or(0.0);
+                let weight = match p.contacts {
+                    Contacts::Mujoco => template.link_inv_weights.get(i).copied().unwrap_or(0.0),
+                    Contacts::Spring => 0.0,
+                };
                 if let Some(l) = mb.link_mut(i) {
                     l.joint.data.limit_impedance = None;
-                    l.mujoco_inv_weight = if p.contacts == Contacts::Mujoco {
-                        w
-                    } else {
-                        0.0
-                    };
+                    l.mujoco_inv_weight = weight;
                 }
             }
         }
@@ -971,9 +968,8 @@ mod tests {
         assert!(reached > hi - 0.05 * 2.0 * hi, "reached {reached} of {hi}");
     }
 
-    /// The limit model and the Coriolis setting are not in a snapshot's
-    /// bytes (rapier's format is kept): a restored Sim must set them again
-    /// and continue bit for bit.
+    /// Nor are the links' weights for MuJoCo's contacts: a restored Sim
+    /// sets them again and continues bit for bit.
     #[test]
     fn a_restored_sim_keeps_mujoco_contacts() {
         let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
@@ -1011,6 +1007,9 @@ mod tests {
         assert_ne!(za, zc);
     }
 
+    /// The limit model and the Coriolis setting are not in a snapshot's
+    /// bytes (rapier's format is kept): a restored Sim must set them again
+    /// and continue bit for bit.
     #[test]
     fn a_restored_sim_keeps_mujoco_limits_and_explicit_coriolis() {
         let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
