@@ -21,7 +21,7 @@ use std::path::{Path, PathBuf};
 /// configs/finetune/demo.toml, built into the binary.
 pub const DEMO_FINETUNE: &str = include_str!("../../configs/finetune/demo.toml");
 /// The shipped base the demo adapts, relative to the repository root.
-pub const SHIPPED_BASE: &str = "assets/bases/flat-s1/base.safetensors";
+pub const SHIPPED_BASE: &str = "assets/bases/flat-mujoco-s1/base.safetensors";
 /// Env steps per finetune run (default).
 pub const DEMO_STEPS: u64 = 200_000;
 /// Evaluation episodes of each method's final policy (sampled actions).
