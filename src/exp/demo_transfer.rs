@@ -22,8 +22,9 @@ use std::path::{Path, PathBuf};
 pub const DEMO_FINETUNE: &str = include_str!("../../configs/finetune/demo.toml");
 /// The shipped base the demo adapts, relative to the repository root.
 pub const SHIPPED_BASE: &str = "assets/bases/flat-mujoco-s1/base.safetensors";
-/// Env steps per finetune run (default).
-pub const DEMO_STEPS: u64 = 200_000;
+/// Env steps per finetune run (default): 400k, because the decoder leaves the
+/// base's standing gait on the demo robot only after ~350k (README).
+pub const DEMO_STEPS: u64 = 400_000;
 /// Evaluation episodes of each method's final policy (sampled actions).
 pub const DEMO_EVAL_EPISODES: usize = 16;
 
