@@ -163,4 +163,3 @@ def save_reference(path, actions, cases):
         f.write("\n")
     os.replace(tmp, path)
     print(f"wrote {path}")
-
