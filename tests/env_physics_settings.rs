@@ -8,7 +8,8 @@
 
 use morphadapt::sim::generate;
 use morphadapt::sim::physics::{
-    Contacts, Coriolis, FrictionCombine, JointLimits, PhysicsParams, RobotTemplate, Sim,
+    Contacts, Coriolis, FrictionCombine, FrictionCone, JointLimits, PhysicsParams, RobotTemplate,
+    Sim,
 };
 use morphadapt::sim::task::{Env, TaskKind};
 use rand::SeedableRng;
@@ -58,7 +59,7 @@ fn every_solver_and_contact_setting_changes_a_trajectory() {
         0.0,
         "not deterministic"
     );
-    let variants: [(&str, PhysicsParams); 11] = [
+    let variants: [(&str, PhysicsParams); 12] = [
         (
             "substeps",
             PhysicsParams {
@@ -133,6 +134,13 @@ fn every_solver_and_contact_setting_changes_a_trajectory() {
             "self_contacts",
             PhysicsParams {
                 self_contacts: false,
+                ..base
+            },
+        ),
+        (
+            "friction_cone pyramidal",
+            PhysicsParams {
+                friction_cone: FrictionCone::Pyramidal,
                 ..base
             },
         ),
@@ -267,27 +275,132 @@ fn contact_settings_set_how_deep_a_body_rests() {
     assert!(s2 < s8 - 1e-3, "2 Hz contacts {s2} vs 8 Hz {s8}");
 }
 
-/// Distance a box slides in 0.4 s from 2 m/s along x.
+/// Distance a box slides in 0.5 s from 2 m/s along x.
 fn slide(friction: f32, rule: FrictionCombine) -> f32 {
-    let t = box_robot(friction);
     let p = PhysicsParams {
         friction_combine: rule,
         solver_iterations: 2,
         ..PhysicsParams::fast()
     };
+    slide_along(box_robot(friction), p, [2.0, 0.0])
+}
+
+/// Distance (m) the box of `t` slides in 0.5 s from 2 m/s in the ground
+/// plane's direction `dir` (normalised here).
+fn slide_along(t: RobotTemplate, p: PhysicsParams, dir: [f32; 2]) -> f32 {
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut env = Env::new(&t, TaskKind::Flat, p, &mut rng);
     for _ in 0..10 {
         env.step(&t, &[0.0]);
     }
-    let x0 = env.torso_pos(&t).x;
+    let x0 = env.torso_pos(&t);
     let ang = env.sim.world.bodies[t.torso()].angvel();
-    env.sim
-        .set_torso_velocity(&t, rapier3d::prelude::Vector::new(2.0, 0.0, 0.0), ang);
-    for _ in 0..20 {
+    let n = (dir[0] * dir[0] + dir[1] * dir[1]).sqrt();
+    let v = rapier3d::prelude::Vector::new(2.0 * dir[0] / n, 2.0 * dir[1] / n, 0.0);
+    env.sim.set_torso_velocity(&t, v, ang);
+    for _ in 0..25 {
         env.step(&t, &[0.0]);
     }
-    env.torso_pos(&t).x - x0
+    let d = env.torso_pos(&t) - x0;
+    (d.x * d.x + d.y * d.y).sqrt()
+}
+
+#[test]
+fn the_pyramidal_cone_lets_a_diagonal_slide_go_root_two_further() {
+    // v²/(2μg) with μ = 0.7 along an axis, where both cones hold the same
+    // friction; on the diagonal the diamond |f₁| + |f₂| ≤ μ f_n holds only
+    // μ f_n / √2, so the box slides √2 as far
+    let axis = 4.0 / (2.0 * 0.7 * 9.81);
+    for base in [
+        PhysicsParams {
+            solver_iterations: 2,
+            ..PhysicsParams::fast()
+        },
+        PhysicsParams::default(),
+    ] {
+        let cone = |c: FrictionCone, dir: [f32; 2]| {
+            let p = PhysicsParams {
+                friction_cone: c,
+                ..base
+            };
+            slide_along(box_robot(0.7), p, dir)
+        };
+        let (ex, ed) = (
+            cone(FrictionCone::Elliptic, [1.0, 0.0]),
+            cone(FrictionCone::Elliptic, [1.0, 1.0]),
+        );
+        let (px, py, pd) = (
+            cone(FrictionCone::Pyramidal, [1.0, 0.0]),
+            cone(FrictionCone::Pyramidal, [0.0, -1.0]),
+            cone(FrictionCone::Pyramidal, [-1.0, 1.0]),
+        );
+        // the circle is the same in every direction
+        assert!((ex - axis).abs() < 0.05, "elliptic along x: {ex} vs {axis}");
+        assert!((ed - ex).abs() < 0.02, "elliptic: diagonal {ed} vs x {ex}");
+        // the diamond's vertices lie on the circle: the same along an axis
+        assert!((px - ex).abs() < 0.02, "pyramidal along x {px} vs {ex}");
+        assert!((py - ex).abs() < 0.02, "pyramidal along -y {py} vs {ex}");
+        let root2 = std::f32::consts::SQRT_2 * axis;
+        assert!(
+            (pd - root2).abs() < 0.07,
+            "pyramidal diagonal {pd} vs {root2}"
+        );
+    }
+}
+
+#[test]
+fn the_pyramid_projection_is_the_nearest_point_of_the_diamond() {
+    use rapier3d::dynamics::project_onto_friction_pyramid as project;
+    use rapier3d::na::Vector2;
+    // inside: unchanged, bit for bit
+    let v = Vector2::new(0.3f32, -0.2);
+    assert_eq!(project(v, 1.0), v);
+    // an edge: both components shrink by the same amount
+    let p = project(Vector2::new(2.0, 1.5), 1.0);
+    assert!((p - Vector2::new(0.75, 0.25)).norm() < 1e-6, "{p:?}");
+    // past the vertex: the larger component's vertex, signs kept
+    assert_eq!(
+        project(Vector2::new(-3.0, 0.5), 1.0),
+        Vector2::new(-1.0, 0.0)
+    );
+    assert_eq!(
+        project(Vector2::new(0.1, -2.0), 1.0),
+        Vector2::new(0.0, -1.0)
+    );
+    assert_eq!(project(Vector2::new(1.0, 1.0), 0.0), Vector2::zeros());
+    // against a brute-force nearest point over the diamond's boundary
+    let mut rng = ChaCha8Rng::seed_from_u64(7);
+    for _ in 0..200 {
+        let v = Vector2::new(
+            rand::Rng::gen_range(&mut rng, -3.0f32..3.0),
+            rand::Rng::gen_range(&mut rng, -3.0f32..3.0),
+        );
+        let l = rand::Rng::gen_range(&mut rng, 0.1f32..2.0);
+        let p = project(v, l);
+        assert!(
+            p.x.abs() + p.y.abs() <= l * (1.0 + 1e-5),
+            "{v:?} {l}: {p:?}"
+        );
+        if v.x.abs() + v.y.abs() <= l {
+            continue;
+        }
+        let best = (0..4000)
+            .map(|k| {
+                let a = k as f32 / 4000.0 * 4.0;
+                let (q, r) = (a.floor(), a.fract());
+                // walk the four edges counter-clockwise from (l, 0)
+                let (x, y) = match q as i32 {
+                    0 => (l * (1.0 - r), l * r),
+                    1 => (-l * r, l * (1.0 - r)),
+                    2 => (-l * (1.0 - r), -l * r),
+                    _ => (l * r, -l * (1.0 - r)),
+                };
+                (Vector2::new(x, y) - v).norm()
+            })
+            .fold(f32::INFINITY, f32::min);
+        let got = (p - v).norm();
+        assert!(got <= best + 1e-3, "{v:?} {l}: {got} vs {best}");
+    }
 }
 
 #[test]

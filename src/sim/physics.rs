@@ -35,7 +35,7 @@ use rapier3d_mjcf::{MjcfContactHooks, MjcfLoaderOptions, MjcfMultibodyOptions, M
 pub const CONTROL_DT: f32 = 0.02;
 
 pub use super::physics_params::{
-    Contacts, Coriolis, FrictionCombine, JointLimits, PhysicsParams, Profile,
+    Contacts, Coriolis, FrictionCombine, FrictionCone, JointLimits, PhysicsParams, Profile,
 };
 
 /// One actuated hinge: where its torque goes and how its angle is read.
@@ -405,6 +405,7 @@ fn integration_parameters(p: &PhysicsParams) -> IntegrationParameters {
     if p.contacts == Contacts::Mujoco {
         ip.contact_impedance = Some(MUJOCO_CONTACT);
     }
+    ip.pyramidal_friction = p.friction_cone == FrictionCone::Pyramidal;
     ip
 }
 

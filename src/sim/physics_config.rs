@@ -7,7 +7,7 @@ use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
 use super::physics_params::{
-    Contacts, Coriolis, FrictionCombine, JointLimits, PhysicsParams, Profile,
+    Contacts, Coriolis, FrictionCombine, FrictionCone, JointLimits, PhysicsParams, Profile,
 };
 
 /// `[physics]`: every key but `profile` overrides one factor of it.
@@ -44,6 +44,9 @@ pub struct PhysicsConfig {
     /// "spring" | "mujoco"
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub contacts: Option<Contacts>,
+    /// "elliptic" | "pyramidal"
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub friction_cone: Option<FrictionCone>,
 }
 
 /// Largest substep and solver-iteration counts a config may ask for.
@@ -75,7 +78,8 @@ impl PhysicsConfig {
             friction_combine,
             self_contacts,
             coriolis,
-            contacts
+            contacts,
+            friction_cone
         );
         p
     }
@@ -97,6 +101,7 @@ impl PhysicsConfig {
             self_contacts: Some(p.self_contacts),
             coriolis: Some(p.coriolis),
             contacts: Some(p.contacts),
+            friction_cone: Some(p.friction_cone),
         }
     }
 
@@ -173,6 +178,8 @@ impl PhysicsConfig {
                     .map_err(|e| anyhow::anyhow!("{origin}: [physics]: {e}"))?;
                 // configs written before the key existed ran spring contacts
                 c.contacts.get_or_insert(Contacts::Spring);
+                // and rapier's circular friction bound
+                c.friction_cone.get_or_insert(FrictionCone::Elliptic);
                 c
             }
             None => PhysicsConfig::of_profile(Profile::Fast).explicit(),
@@ -186,7 +193,7 @@ impl PhysicsConfig {
         let p = self.params();
         format!(
             "profile {}, {} substeps × {} iterations, {:?} limits ({} Hz, ζ {}), contacts {} Hz ζ {}, \
-             prediction {} m, {:?} friction, self contacts {}, {:?} Coriolis, {:?} contact normals",
+             prediction {} m, {:?} friction, {:?} friction cone, self contacts {}, {:?} Coriolis, {:?} contact normals",
             self.profile.name(),
             p.substeps,
             p.solver_iterations,
@@ -197,6 +204,7 @@ impl PhysicsConfig {
             p.contact_damping_ratio,
             p.prediction_distance,
             p.friction_combine,
+            p.friction_cone,
             p.self_contacts,
             p.coriolis,
             p.contacts

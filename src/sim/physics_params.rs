@@ -38,6 +38,20 @@ pub enum FrictionCombine {
     Max,
 }
 
+/// The set a contact's friction force is bounded to.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum FrictionCone {
+    /// rapier's: the circle |f| ≤ μ f_n (MuJoCo's `cone="elliptic"`).
+    Elliptic,
+    /// MuJoCo's default: the diamond |f₁| + |f₂| ≤ μ f_n in the contact's
+    /// two tangent directions (for a floor contact the world x and y
+    /// axes, in both simulators), so a diagonal slide meets up to 1/√2 of
+    /// the circle's friction (`rapier3d::dynamics::
+    /// project_onto_friction_pyramid`, vendor/rapier3d/PATCHED.md).
+    Pyramidal,
+}
+
 /// How a robot's Coriolis and gyroscopic forces enter a step.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -103,6 +117,8 @@ pub struct PhysicsParams {
     /// between its own links); `contact_frequency` and
     /// `contact_damping_ratio` apply to `spring` only.
     pub contacts: Contacts,
+    /// The friction bound of the robot's contacts.
+    pub friction_cone: FrictionCone,
 }
 
 /// The named settings a `[physics]` section starts from.
@@ -182,6 +198,7 @@ impl PhysicsParams {
             self_contacts: true,
             coriolis: Coriolis::Implicit,
             contacts: Contacts::Spring,
+            friction_cone: FrictionCone::Elliptic,
         }
     }
 

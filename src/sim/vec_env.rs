@@ -646,8 +646,9 @@ impl VecEnv {
 /// physics setting (`PhysicsParams`) instead of four of them; format 3 is
 /// still read (its four settings are the `fast` profile's or not). 5: the
 /// Coriolis setting; format 4 is read as implicit Coriolis, as it ran. 6:
-/// the contact model; format 5 is read as spring contacts.
-pub const SNAPSHOT_FORMAT: u32 = 6;
+/// the contact model; format 5 is read as spring contacts. 7: the friction
+/// cone; format 6 is read as the elliptic one.
+pub const SNAPSHOT_FORMAT: u32 = 7;
 
 /// A ChaCha8 stream exactly: seed, stream and position.
 #[derive(serde::Serialize, serde::Deserialize)]
@@ -721,6 +722,8 @@ struct EnvStateLayout<P> {
 
 /// The current format.
 type VecEnvState = EnvStateLayout<PhysicsParams>;
+/// Format 6: `PhysicsParams` without `friction_cone`.
+type VecEnvStateV6 = EnvStateLayout<PhysicsParamsV6>;
 /// Format 5: `PhysicsParams` without `contacts`.
 type VecEnvStateV5 = EnvStateLayout<PhysicsParamsV5>;
 /// Format 4: `PhysicsParams` without `contacts` and `coriolis`.
@@ -748,6 +751,13 @@ impl<P> EnvStateLayout<P> {
     }
 }
 
+/// `PhysicsParams` as format 6 wrote it: without `friction_cone`.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct PhysicsParamsV6 {
+    v5: PhysicsParamsV5,
+    contacts: super::physics::Contacts,
+}
+
 /// `PhysicsParams` as format 5 wrote it: without `contacts`.
 #[derive(serde::Serialize, serde::Deserialize)]
 struct PhysicsParamsV5 {
@@ -770,6 +780,16 @@ struct PhysicsParamsV4 {
     self_contacts: bool,
 }
 
+impl VecEnvStateV6 {
+    /// Format 6 was written with rapier's circular friction bound.
+    fn upgrade(self) -> VecEnvState {
+        self.map_params(|p| PhysicsParams {
+            contacts: p.contacts,
+            ..p.v5.v4.params(p.v5.coriolis)
+        })
+    }
+}
+
 impl VecEnvStateV5 {
     /// Format 5 was written with rapier's spring contacts.
     fn upgrade(self) -> VecEnvState {
@@ -785,7 +805,8 @@ impl VecEnvStateV4 {
 }
 
 impl PhysicsParamsV4 {
-    /// These settings with `coriolis` and spring contacts.
+    /// These settings with `coriolis`, spring contacts and the elliptic
+    /// friction cone.
     fn params(self, coriolis: super::physics::Coriolis) -> PhysicsParams {
         let p = self;
         PhysicsParams {
@@ -801,6 +822,7 @@ impl PhysicsParamsV4 {
             self_contacts: p.self_contacts,
             coriolis,
             contacts: super::physics::Contacts::Spring,
+            friction_cone: super::physics::FrictionCone::Elliptic,
         }
     }
 }
@@ -888,6 +910,9 @@ impl VecEnv {
             SNAPSHOT_FORMAT => {
                 bincode::deserialize(bytes).context("saved environment state is malformed")?
             }
+            6 => bincode::deserialize::<VecEnvStateV6>(bytes)
+                .context("saved environment state (format 6) is malformed")?
+                .upgrade(),
             5 => bincode::deserialize::<VecEnvStateV5>(bytes)
                 .context("saved environment state (format 5) is malformed")?
                 .upgrade(),
@@ -1070,6 +1095,29 @@ mod tests {
         });
         v5.format = 5;
         bincode::serialize(&v5).unwrap()
+    }
+
+    /// A VecEnv's snapshot rewritten in format 6's layout (no friction cone).
+    fn as_format_6(bytes: &[u8]) -> Vec<u8> {
+        let s: VecEnvState = bincode::deserialize(bytes).unwrap();
+        let mut v6 = s.map_params(|p| PhysicsParamsV6 {
+            v5: PhysicsParamsV5 {
+                v4: v4_params(p),
+                coriolis: p.coriolis,
+            },
+            contacts: p.contacts,
+        });
+        v6.format = 6;
+        bincode::serialize(&v6).unwrap()
+    }
+
+    #[test]
+    fn format_6_states_restore_with_the_elliptic_cone_only() {
+        let pyramidal = PhysicsParams {
+            friction_cone: super::super::physics::FrictionCone::Pyramidal,
+            ..PhysicsParams::mujoco()
+        };
+        old_format_restores_only_as("v6state", PhysicsParams::mujoco(), pyramidal, as_format_6);
     }
 
     #[test]
