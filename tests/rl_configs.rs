@@ -52,3 +52,41 @@ fn quick_config_is_the_embedded_one() {
     assert_eq!(c, embedded);
     assert!(c.env.num_robots >= 2 && c.env.task == "flat");
 }
+
+/// Every base recipe loads; the pyramidal-cone candidate is flat-mujoco's
+/// recipe with only the friction cone changed.
+#[test]
+fn base_configs_load_and_the_pyramidal_one_changes_only_the_cone() {
+    use morphadapt::sim::physics::FrictionCone;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/bases");
+    let mut n = 0;
+    for e in std::fs::read_dir(&dir).unwrap() {
+        let p = e.unwrap().path();
+        if p.extension().is_some_and(|x| x == "toml") {
+            Config::load(&p).unwrap_or_else(|e| panic!("{}: {e:#}", p.display()));
+            n += 1;
+        }
+    }
+    assert!(n >= 3, "{n} base configs");
+    let m = Config::load(&dir.join("flat-mujoco.toml")).unwrap();
+    let p = Config::load(&dir.join("flat-mujoco-pyramidal.toml")).unwrap();
+    let (mp, pp) = (m.physics.params(), p.physics.params());
+    assert_eq!(mp.friction_cone, FrictionCone::Elliptic);
+    assert_eq!(pp.friction_cone, FrictionCone::Pyramidal);
+    assert_eq!(
+        mp,
+        morphadapt::sim::physics::PhysicsParams {
+            friction_cone: FrictionCone::Elliptic,
+            ..pp
+        }
+    );
+    // and the recipe (env, model, PPO, run) is the same, line for line
+    let recipe = |c: &Config| -> Vec<String> {
+        c.to_toml()
+            .lines()
+            .filter(|l| !l.starts_with("name") && !l.starts_with("friction_cone"))
+            .map(String::from)
+            .collect()
+    };
+    assert_eq!(recipe(&m), recipe(&p));
+}
