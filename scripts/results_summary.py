@@ -4,10 +4,15 @@ group (its best configuration, as the report chooses it) the mean final
 return over robots, on how many robots its mean is above Zero Shot's and on
 how many it is so at p < 0.01 (the report's †), the paper's mean over the
 same robots beside it; then how often, per (robot, seed), each method
-clears Zero Shot of the same robot and seed by 20 % (the demo's target).
+clears Zero Shot of the same robot and seed by 20 % (the demo's target);
+then every prefix configuration against Zero Shot, robot by robot (the
+paper's prefix findings: sensitivity to init and layer, and whether
+pretrained tokens keep the zero-shot floor), with the study's test of the
+two seed samples (`morphadapt stats compare`).
 
     python3 scripts/results_summary.py docs/results/repro-flat \
-        [--report DIR/report] [--paper ../shared/paper/tables.md]
+        [--report DIR/report] [--paper ../shared/paper/tables.md] \
+        [--bin target/release/morphadapt]
 
 Reads only committed files: REPORT/tables.json and DIR/runs/*/result.json.
 """
@@ -16,6 +21,7 @@ import glob
 import json
 import os
 import re
+import subprocess
 import sys
 
 # the paper's row names for the study's group names
@@ -50,6 +56,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("sweep")
     ap.add_argument("--report")
+    ap.add_argument("--bin", default=os.path.join(os.path.dirname(os.path.abspath(__file__)),
+                                                  "..", "target", "release", "morphadapt"))
     ap.add_argument("--paper", default=os.path.join(os.path.dirname(os.path.abspath(__file__)),
                                                     "..", "..", "shared", "paper", "tables.md"))
     a = ap.parse_args()
@@ -113,6 +121,45 @@ def main():
             ok = sum(1 for k, v in d.items() if clears(v, zs_of[k]))
             top = sum(1 for k in d if best[k][0] == m)
             print(f"| {m} | {len(d)} | {ok} | {top} |")
+        prefix_findings(a.bin, [r for r in results.values() if r["task"] == name])
+
+
+def compare(binary, a, b):
+    """The study's p-value of samples a against b (Shapiro–Wilk, then Welch
+    or Mann–Whitney), from morphadapt's own `stats compare`."""
+    out = subprocess.run([binary, "stats", "compare", "--a", ",".join(map(repr, a)),
+                          "--b", ",".join(map(repr, b)), "--json"],
+                         check=True, capture_output=True, text=True).stdout
+    return json.loads(out)["p"]
+
+
+def prefix_findings(binary, results):
+    """Per prefix configuration: the mean over robots, on how many robots its
+    seed mean is above Zero Shot's, the smallest difference, and the
+    smallest p-value against Zero Shot over the robots."""
+    seeds = {}
+    for r in results:
+        seeds.setdefault((r["method"], r["robot"]), []).append(r["final_return_mean"])
+    zs = {rob: v for (m, rob), v in seeds.items() if m == "Zero Shot"}
+    prefixes = sorted({r["method"] for r in results if r["options"].get("method") == "prefix"},
+                      key=lambda m: min(r["index"] for r in results if r["method"] == m))
+    if not prefixes or not zs:
+        return
+    print("\n| prefix configuration | mean return | robots above Zero Shot | "
+          "smallest difference (robot) | smallest p against Zero Shot |")
+    print("| --- | --- | --- | --- | --- |")
+    for m in prefixes:
+        rob = sorted(rb for (mm, rb) in seeds if mm == m and rb in zs)
+        if len(rob) < len(zs):
+            print(f"| {m} | ({len(rob)} of {len(zs)} robots so far) | | | |")
+            continue
+        mean = lambda v: sum(v) / len(v)
+        diffs = {rb: mean(seeds[(m, rb)]) - mean(zs[rb]) for rb in rob}
+        worst = min(diffs, key=diffs.get)
+        ps = [compare(binary, seeds[(m, rb)], zs[rb]) for rb in rob]
+        print(f"| {m} | {mean([mean(seeds[(m, rb)]) for rb in rob]):.1f} | "
+              f"{sum(1 for d in diffs.values() if d > 0)} of {len(rob)} | "
+              f"{diffs[worst]:+.1f} ({worst}) | {min(ps):.3f} |")
 
 
 if __name__ == "__main__":
