@@ -43,8 +43,12 @@ def paper_means(path, task):
         if len(cells) < 7 or cells[0] in ("method", "---"):
             continue
         vals = [float(re.match(r"-?[\d.]+", c).group()) for c in cells[1:7]]
-        out[cells[0]] = sum(vals) / len(vals)
+        out[cells[0]] = mean(vals)
     return out
+
+
+def mean(v):
+    return sum(v) / len(v)
 
 
 def clears(x, zs):
@@ -89,7 +93,7 @@ def main():
             if len(gr) < len(robots):
                 print(f"| {g} | | ({len(gr)} of {len(robots)} robots so far) | | |")
                 continue
-            mean = sum(r["mean"] for r in gr) / len(gr)
+            avg = mean([r["mean"] for r in gr])
             above = sum(1 for r in gr if r["mean"] > zs.get(r["robot"], float("inf")))
             sig = sum(1 for r in gr if r["p_vs_zero_shot"] is not None and r["p_vs_zero_shot"] < 0.01
                       and r["mean"] > zs[r["robot"]])
@@ -98,7 +102,7 @@ def main():
             pm = paper.get(PAPER_NAMES.get(g, g))
             zs_row = g == "Zero Shot"
             label = c.get("label", g)
-            print(f"| {g if label == g else f'{g} ({label})'} | {'' if pct is None else f'{pct:.2f}'} | {mean:.1f} | "
+            print(f"| {g if label == g else f'{g} ({label})'} | {'' if pct is None else f'{pct:.2f}'} | {avg:.1f} | "
                   f"{'–' if zs_row else f'{above} ({sig})'} | "
                   f"{'' if pm is None else f'{pm:.0f}'} |")
         # the demo's target, per (robot, seed), for every configuration
@@ -153,7 +157,6 @@ def prefix_findings(binary, results):
         if len(rob) < len(zs):
             print(f"| {m} | ({len(rob)} of {len(zs)} robots so far) | | | |")
             continue
-        mean = lambda v: sum(v) / len(v)
         diffs = {rb: mean(seeds[(m, rb)]) - mean(zs[rb]) for rb in rob}
         worst = min(diffs, key=diffs.get)
         ps = [compare(binary, seeds[(m, rb)], zs[rb]) for rb in rob]
