@@ -451,6 +451,21 @@ fn prefix_concat_backward_matches_finite_differences() {
 }
 
 #[test]
+fn mul_channels_backward_matches_finite_differences() {
+    let mut r = rng(9);
+    for &(rows, c) in &[(1usize, 1usize), (7, 3), (40, 5)] {
+        let x = randn(&mut r, rows * c);
+        let g = randn(&mut r, c);
+        let rr = randn(&mut r, rows * c);
+        let dx = elementwise::mul_channels(&rr, &g);
+        let dg = elementwise::mul_channels_dg(&x, &rr, c);
+        let f = |x: &[f64], g: &[f64]| dot(&elementwise::mul_channels(x, g), &rr);
+        assert_grad("mul_channels dx", &dx, &num_grad(&x, |x| f(x, &g)));
+        assert_grad("mul_channels dg", &dg, &num_grad(&g, |g| f(&x, g)));
+    }
+}
+
+#[test]
 fn concat_broadcast_backward_matches_finite_differences() {
     let mut r = rng(8);
     for &(b, s, d, h) in &[

@@ -484,6 +484,7 @@ fn elementwise_matches_reference() {
         (7, 12, 16, 9),
         (13, 5, 3, 0),
         (129, 12, 128, 32),
+        (257, 12, 16, 4),
     ] {
         let what = format!("B{b} S{s} d{d} h{h}");
         let (ca, ga) = p.up(&rand_vec(&mut r, b * s * d), &[b, s, d]);
@@ -536,6 +537,18 @@ fn elementwise_matches_reference() {
             &gfe,
             BWD_TOL,
         );
+        // Channel gains; dg sums B·S rows (two passes past 2048).
+        let (cg, gg) = p.up(&rand_vec(&mut r, d), &[d]);
+        p.cmp(
+            &format!("mul_channels {what}"),
+            &p.cpu.mul_channels(&ca, &cg),
+            &p.gpu.mul_channels(&ga, &gg),
+            0.0,
+        );
+        let (cdx, cdg) = p.cpu.mul_channels_backward(&ca, &cg, &cb);
+        let (gdx, gdg) = p.gpu.mul_channels_backward(&ga, &gg, &gb);
+        p.cmp(&format!("mul_channels dx {what}"), &cdx, &gdx, 0.0);
+        p.cmp(&format!("mul_channels dg {what}"), &cdg, &gdg, BWD_TOL);
         // Some samples fully padded (mean of nothing is 0).
         let (cm, gm) = p.up(&pad_mask(b, s, |bi| (bi * 5) % (s + 1)), &[b, s]);
         p.cmp(

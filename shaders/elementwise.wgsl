@@ -49,6 +49,24 @@ fn mask_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg
     }
 }
 
+// y = x0 * x1[i % d0]: rows of d0 values times the same channel gains
+@compute @workgroup_size(256)
+fn mul_channels(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let i = gid(wid, nwg, lid);
+    if (i < p.n) {
+        y[i] = x0[i] * x1[i % p.d0];
+    }
+}
+
+// y = x0 * x1
+@compute @workgroup_size(256)
+fn mul(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {
+    let i = gid(wid, nwg, lid);
+    if (i < p.n) {
+        y[i] = x0[i] * x1[i];
+    }
+}
+
 // y = max(x0, 0)
 @compute @workgroup_size(256)
 fn relu(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>, @builtin(local_invocation_id) lid: vec3<u32>) {

@@ -115,6 +115,15 @@ fn methods() -> Vec<MethodSpec> {
         }
         .resolve(Method::Lora, n)
         .unwrap(),
+        // the gains come back with the tokens
+        MethodOptions {
+            prefix_tokens: Some(3),
+            prefix_layer: Some(0),
+            prefix_gate: true,
+            ..o()
+        }
+        .resolve(Method::Prefix, n)
+        .unwrap(),
     ]
 }
 

@@ -146,6 +146,32 @@ fn all_methods(n: usize) -> Vec<(String, MethodSpec)> {
                 n,
             ),
         ),
+        (
+            "prefix gated".into(),
+            spec(
+                Method::Prefix,
+                MethodOptions {
+                    prefix_tokens: Some(3),
+                    prefix_gate: true,
+                    ..o()
+                },
+                n,
+            ),
+        ),
+        (
+            "prefix 0 gated per-layer".into(),
+            spec(
+                Method::Prefix,
+                MethodOptions {
+                    prefix_tokens: Some(2),
+                    prefix_layer: Some(0),
+                    prefix_per_layer: true,
+                    prefix_gate: true,
+                    ..o()
+                },
+                n,
+            ),
+        ),
     ];
     assert!(last < n);
     v.retain(|_| true);
@@ -300,7 +326,13 @@ fn closed_form(c: &ModelConfig, label: &str, s: &MethodSpec) -> usize {
             } else {
                 1
             };
-            nets * sets * s.prefix_tokens * d
+            // a gated prefix: d gains in every layer from K on
+            let gains = if s.prefix_gate {
+                c.layers - s.prefix_layer
+            } else {
+                0
+            };
+            nets * (sets * s.prefix_tokens * d + gains * d)
         }
         _ => panic!("{label}: no closed form"),
     }
@@ -378,6 +410,27 @@ fn lora_and_residual_adapter_start_exactly_at_the_base() {
                 Method::Adapter,
                 MethodOptions {
                     adapter_hidden: Some(5),
+                    ..o()
+                },
+                n,
+            ),
+            // gated prefixes, whatever their tokens
+            spec(
+                Method::Prefix,
+                MethodOptions {
+                    prefix_tokens: Some(4),
+                    prefix_gate: true,
+                    ..o()
+                },
+                n,
+            ),
+            spec(
+                Method::Prefix,
+                MethodOptions {
+                    prefix_tokens: Some(2),
+                    prefix_layer: Some(0),
+                    prefix_per_layer: true,
+                    prefix_gate: true,
                     ..o()
                 },
                 n,
@@ -577,4 +630,16 @@ fn backward_work_follows_what_trains() {
     ));
     assert_eq!(c.count("attention_backward"), 4);
     assert_eq!(c.count("linear_backward.dw"), 0);
+    // A gated prefix at the last layer: its two attentions, once per net.
+    run(&spec(
+        Method::Prefix,
+        MethodOptions {
+            prefix_gate: true,
+            ..o()
+        },
+        n,
+    ));
+    assert_eq!(c.count("attention_backward"), 4);
+    assert_eq!(c.count("mul_channels_backward"), 2);
+    assert_eq!(c.count("embed_backward"), 0);
 }

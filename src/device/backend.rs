@@ -169,6 +169,17 @@ pub trait Backend {
     /// `x [..., c] · (1 − mask)` row by row, `mask` holding one value per
     /// row of c (1 = padding): zeroes the padded tokens' rows.
     fn mask_rows(&self, x: &Self::Tensor, mask: &Self::Tensor) -> Self::Tensor;
+    /// `x [..., c] ⊙ g [c]`: every row of c times the same channel gains
+    /// (the gate on gated prefix tokens' attention).
+    fn mul_channels(&self, x: &Self::Tensor, g: &Self::Tensor) -> Self::Tensor;
+    /// Backward of `mul_channels`: `(dx = dy ⊙ g, dg [c] = Σ_rows dy ⊙ x)`,
+    /// dg summed over the rows in order.
+    fn mul_channels_backward(
+        &self,
+        x: &Self::Tensor,
+        g: &Self::Tensor,
+        dy: &Self::Tensor,
+    ) -> (Self::Tensor, Self::Tensor);
     /// Same data, new shape (same numel). May copy.
     fn reshape(&self, a: &Self::Tensor, shape: &[usize]) -> Self::Tensor;
     /// `reshape` of a tensor the caller gives up: a backend that owns its

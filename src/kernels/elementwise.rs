@@ -1,5 +1,5 @@
 //! Launcher of shaders/elementwise.wgsl: add, scale, ReLU and its backward,
-//! concat-broadcast and masked token means (chunked over rows or batches
+//! channel gains and their backward, concat-broadcast and masked token means (chunked over rows or batches
 //! where a tensor exceeds one binding).
 
 use crate::device::runtime::{Access, Access::*, Kernel, Runtime, Slice, WG};
@@ -19,6 +19,8 @@ pub const ADD: Kernel = k("add");
 pub const SCALE: Kernel = k("scale");
 pub const RELU: Kernel = k("relu");
 pub const MASK_ROWS: Kernel = k("mask_rows");
+pub const MUL_CHANNELS: Kernel = k("mul_channels");
+pub const MUL: Kernel = k("mul");
 pub const RELU_BACKWARD: Kernel = k("relu_backward");
 pub const CONCAT_BROADCAST: Kernel = k("concat_broadcast");
 pub const CONCAT_DTOK: Kernel = k("concat_broadcast_dtok");
@@ -93,6 +95,54 @@ pub fn mask_rows(rt: &Runtime, x: &GpuTensor, mask: &GpuTensor) -> GpuTensor {
         );
     }
     y
+}
+
+/// `x [..., c] ⊙ g [c]`, chunked by whole rows so that the channel of
+/// element i stays `i % c`.
+pub fn mul_channels(rt: &Runtime, x: &GpuTensor, g: &GpuTensor) -> GpuTensor {
+    let c = g.numel();
+    assert!(
+        g.shape.len() == 1 && x.shape.last() == Some(&c),
+        "mul_channels: {:?} by gains {:?}",
+        x.shape,
+        g.shape
+    );
+    let y = rt.alloc(&x.shape);
+    let rows = x.numel() / c.max(1);
+    if rows == 0 {
+        return y;
+    }
+    for (st, cnt) in rt.row_chunks(rows, &[4 * c, 4, 4 * c], 1) {
+        rt.dispatch(
+            &MUL_CHANNELS,
+            &params(cnt * c, c, 0, 0, 0.0),
+            &[
+                Slice::rows(x, c, st, cnt),
+                Slice::whole(g),
+                Slice::rows(&y, c, st, cnt),
+            ],
+            rt.fold((cnt * c).div_ceil(WG as usize)),
+        );
+    }
+    y
+}
+
+/// Backward of `mul_channels`: `dx = dy ⊙ g`; `dg = Σ_rows dy ⊙ x`, the
+/// product elementwise, then the column sums in a fixed order.
+pub fn mul_channels_backward(
+    rt: &Runtime,
+    x: &GpuTensor,
+    g: &GpuTensor,
+    dy: &GpuTensor,
+) -> (GpuTensor, GpuTensor) {
+    assert_eq!(x.shape, dy.shape, "mul_channels backward: x and dy differ");
+    let dx = mul_channels(rt, dy, g);
+    let prod = rt.alloc(&x.shape);
+    flat(rt, &MUL, dy, x, &prod, 0.0);
+    let c = g.numel();
+    let rows = x.numel() / c.max(1);
+    let dg = super::reduce::colsum(rt, &prod, rows, c, c, 0, 1.0);
+    (dx, dg)
 }
 
 /// `max(a, 0)`.

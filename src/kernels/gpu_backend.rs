@@ -59,6 +59,17 @@ impl Backend for GpuBackend {
     fn mask_rows(&self, x: &GpuTensor, mask: &GpuTensor) -> GpuTensor {
         elementwise::mask_rows(&self.rt, x, mask)
     }
+    fn mul_channels(&self, x: &GpuTensor, g: &GpuTensor) -> GpuTensor {
+        elementwise::mul_channels(&self.rt, x, g)
+    }
+    fn mul_channels_backward(
+        &self,
+        x: &GpuTensor,
+        g: &GpuTensor,
+        dy: &GpuTensor,
+    ) -> (GpuTensor, GpuTensor) {
+        elementwise::mul_channels_backward(&self.rt, x, g, dy)
+    }
     fn reshape(&self, a: &GpuTensor, shape: &[usize]) -> GpuTensor {
         assert_eq!(
             a.numel(),

@@ -6,6 +6,12 @@
 //! Any of the four linears may carry a LoRA pair (`lora`), which then runs
 //! the `lora` kernel in place of the plain product; its frozen weight gets
 //! dX only, never dW.
+//!
+//! A layer that sees gated prefix tokens (`gate`) attends twice, as
+//! LLaMA-Adapter's zero-init attention does: once over the limb keys alone,
+//! once over the prefix keys alone, each with its own softmax, and adds the
+//! second times the channel gains `gate [d]`. At gate 0 the limbs' outputs
+//! are the base's, bit for bit.
 
 use super::init::{self, InitRng};
 use super::lora::{LoraSlot, LoraTarget};
@@ -44,6 +50,8 @@ pub struct EncoderLayer {
     pub heads: usize,
     /// LoRA pairs, indexed by `LoraTarget as usize`.
     pub lora: [Option<LoraSlot>; 4],
+    /// The gains `[d]` on the attention over gated prefix tokens.
+    pub gate: Option<ParamId>,
 }
 
 /// What the forward keeps for the backward.
@@ -60,6 +68,9 @@ pub struct LayerSaved<T> {
     h: T,
     /// `x·A [n, r]` of each LoRA linear.
     xa: [Option<T>; 4],
+    /// With a gate: the prefix-only attention's probabilities and context
+    /// `[B·S, d]`.
+    gated: Option<(T, T)>,
 }
 
 impl EncoderLayer {
@@ -118,6 +129,7 @@ impl EncoderLayer {
             d,
             heads,
             lora: [None; 4],
+            gate: None,
         }
     }
 
@@ -146,7 +158,8 @@ impl EncoderLayer {
         }
     }
 
-    /// Every parameter id, in forward order (LoRA pairs after their linear).
+    /// Every parameter id, in forward order (LoRA pairs after their linear,
+    /// the gate after the in-projection).
     pub fn ids(&self) -> Vec<ParamId> {
         OPS.iter()
             .flat_map(|&o| {
@@ -155,9 +168,16 @@ impl EncoderLayer {
                 if let Some(l) = self.lora_of(o) {
                     v.extend([l.a, l.b]);
                 }
+                if o == Op::InProj {
+                    v.extend(self.gate);
+                }
                 v
             })
             .collect()
+    }
+
+    fn gate_trainable<T: TensorLike>(&self, store: &ParamStore<T>) -> bool {
+        self.gate.is_some_and(|g| store.trainable(g))
     }
 
     fn op_trainable<T: TensorLike>(&self, store: &ParamStore<T>, op: Op) -> bool {
@@ -244,17 +264,20 @@ impl EncoderLayer {
     }
 
     pub fn any_trainable<T: TensorLike>(&self, store: &ParamStore<T>) -> bool {
-        OPS.iter().any(|&o| self.op_trainable(store, o))
+        OPS.iter().any(|&o| self.op_trainable(store, o)) || self.gate_trainable(store)
     }
 
     /// `x [B·S, d]`, `mask [B, S]` → `[B·S, d]` and, when `keep`, what the
-    /// backward needs.
+    /// backward needs. A gated layer takes `mask` with the prefix keys
+    /// masked and `prefix_mask` with the limb keys masked.
+    #[allow(clippy::too_many_arguments)]
     pub fn forward<B: Backend>(
         &self,
         b: &B,
         store: &ParamStore<B::Tensor>,
         x: B::Tensor,
         mask: &B::Tensor,
+        prefix_mask: Option<&B::Tensor>,
         bsz: usize,
         seq: usize,
         keep: bool,
@@ -265,7 +288,17 @@ impl EncoderLayer {
         let (qkv2, xa_in) = self.linear_fwd(b, store, Op::InProj, &ln1, false);
         let qkv = b.reshape_owned(qkv2, &[bsz, seq, 3 * d]);
         let (ctx3, probs) = b.attention(&qkv, mask, self.heads);
-        let ctx = b.reshape_owned(ctx3, &[bsz * seq, d]);
+        let mut ctx = b.reshape_owned(ctx3, &[bsz * seq, d]);
+        let mut gated = None;
+        if let Some(g) = self.gate {
+            let pmask = prefix_mask.expect("a gated layer gets the prefix-only mask");
+            let (pctx3, pprobs) = b.attention(&qkv, pmask, self.heads);
+            let pctx = b.reshape_owned(pctx3, &[bsz * seq, d]);
+            ctx = b.add(&ctx, &b.mul_channels(&pctx, p(g)));
+            if keep {
+                gated = Some((pprobs, pctx));
+            }
+        }
         let (attn, xa_out) = self.linear_fwd(b, store, Op::OutProj, &ctx, false);
         let x1 = b.add(&x, &attn);
         drop(attn);
@@ -297,6 +330,7 @@ impl EncoderLayer {
             ln2_s,
             h,
             xa: [xa_in, xa_out, xa_l1, xa_l2],
+            gated,
         });
         (y, saved)
     }
@@ -324,10 +358,13 @@ impl EncoderLayer {
         let p = |id: ParamId| store.get(id);
         let tr = |op: Op| self.op_trainable(store, op);
         // below[k]: does anything before op k need a gradient?
+        // The gate sits between the in- and the out-projection.
+        let gate_tr = self.gate_trainable(store);
         let mut below = [need_dx; 6];
         for k in 1..6 {
-            below[k] = below[k - 1] || tr(OPS[k - 1]);
+            below[k] = below[k - 1] || tr(OPS[k - 1]) || (OPS[k] == Op::OutProj && gate_tr);
         }
+        let need_dqkv = below[Op::InProj as usize] || tr(Op::InProj);
         let run = |op: Op| tr(op) || below[op as usize];
         let set =
             |grads: &mut Grads<B::Tensor>,
@@ -409,10 +446,24 @@ impl EncoderLayer {
                 below[Op::OutProj as usize],
                 grads,
             );
-            if let Some(dctx) = dctx {
+            // ctx = ctx(limb keys) + gate ⊙ ctx(prefix keys)
+            let dpctx = match (dctx.as_ref(), self.gate, s.gated.as_ref()) {
+                (Some(dctx), Some(g), Some((_, pctx))) => {
+                    let (dpctx, dg) = b.mul_channels_backward(pctx, p(g), dctx);
+                    grads.set_if_trainable(store, g, Some(dg));
+                    Some(dpctx)
+                }
+                _ => None,
+            };
+            if let Some(dctx) = dctx.filter(|_| need_dqkv) {
                 let dctx3 = b.reshape_owned(dctx, &[bsz, seq, d]);
-                let dqkv3 = b.attention_backward(&s.qkv, &s.probs, &dctx3, self.heads);
+                let mut dqkv3 = b.attention_backward(&s.qkv, &s.probs, &dctx3, self.heads);
                 drop(dctx3);
+                if let (Some(dp), Some((pprobs, _))) = (dpctx, s.gated.as_ref()) {
+                    let dp3 = b.reshape_owned(dp, &[bsz, seq, d]);
+                    let more = b.attention_backward(&s.qkv, pprobs, &dp3, self.heads);
+                    dqkv3 = b.add(&dqkv3, &more);
+                }
                 let dqkv = b.reshape_owned(dqkv3, &[bsz * seq, 3 * d]);
                 let dln1 = self.linear_bwd(
                     b,

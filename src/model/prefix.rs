@@ -3,7 +3,8 @@
 //! with no positional embedding and never masked. Every later layer keeps
 //! the m positions; with one set per layer, the m positions at the input of
 //! each layer k > K are replaced by that layer's own set. The decoders read
-//! only the limb positions.
+//! only the limb positions. A gated prefix (`gated`) reaches the limbs only
+//! through each layer's gains, which start at zero.
 
 use super::params::ParamId;
 
@@ -15,6 +16,10 @@ pub struct PrefixTokens {
     /// `(layer k, P_k [m, d])`, ascending from K: one set, or one for each of
     /// K, K+1, …, L−1.
     pub sets: Vec<(usize, ParamId)>,
+    /// Gated (LLaMA-Adapter's zero-init attention): every layer from K on
+    /// attends to the prefix in a softmax of its own, times its gains
+    /// (`EncoderLayer::gate`, zero at init), so training starts at the base.
+    pub gated: bool,
 }
 
 impl PrefixTokens {
@@ -32,4 +37,9 @@ impl PrefixTokens {
 /// (`mu_net.prefix.4`).
 pub fn prefix_name(net_prefix: &str, k: usize) -> String {
     format!("{net_prefix}prefix.{k}")
+}
+
+/// The name of layer `k`'s gains on a gated prefix (`mu_net.prefix.gate.4`).
+pub fn prefix_gate_name(net_prefix: &str, k: usize) -> String {
+    format!("{net_prefix}prefix.gate.{k}")
 }

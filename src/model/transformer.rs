@@ -160,12 +160,20 @@ impl TransformerNet {
         let tok = self.embed.forward(b, store, obs, inp.mask);
         drop(adapted);
         let mut x = b.reshape_owned(tok, &[bsz * seq, self.d]);
-        // With prefix tokens, layers from K on see m + S tokens, the first m never masked.
+        // With prefix tokens, layers from K on see m + S tokens, the first m
+        // never masked; gated ones are masked here and attended to in a
+        // second, prefix-only attention.
         let mut cur_seq = seq;
+        let gated = self.prefix.as_ref().is_some_and(|p| p.gated);
         let ext_mask = self.prefix.as_ref().map(|p| {
-            let zeros = b.zeros(&[p.m, 1]);
+            let pad = b.upload(&vec![if gated { 1.0 } else { 0.0 }; p.m], &[p.m, 1]);
             let m3 = b.reshape(inp.mask, &[bsz, seq, 1]);
-            let e = b.prefix_concat(&zeros, &m3);
+            let e = b.prefix_concat(&pad, &m3);
+            b.reshape(&e, &[bsz, p.m + seq])
+        });
+        let prefix_only = self.prefix.as_ref().filter(|p| p.gated).map(|p| {
+            let limbs = b.upload(&vec![1.0; bsz * seq], &[bsz, seq, 1]);
+            let e = b.prefix_concat(&b.zeros(&[p.m, 1]), &limbs);
             b.reshape(&e, &[bsz, p.m + seq])
         });
         let mut saved_layers = Vec::new();
@@ -175,12 +183,15 @@ impl TransformerNet {
                 x = prefix_in(b, store.get(pid), &x, bsz, cur_seq, self.d, i > p.layer);
                 cur_seq = seq + p.m;
             }
-            let mask = if cur_seq == seq {
-                inp.mask
+            let (mask, pmask) = if cur_seq == seq {
+                (inp.mask, None)
             } else {
-                ext_mask.as_ref().expect("prefix mask")
+                (
+                    ext_mask.as_ref().expect("prefix mask"),
+                    prefix_only.as_ref(),
+                )
             };
-            let (y, s) = l.forward(b, store, x, mask, bsz, cur_seq, keep && below[i + 1]);
+            let (y, s) = l.forward(b, store, x, mask, pmask, bsz, cur_seq, keep && below[i + 1]);
             saved_layers.push(s);
             x = y;
         }

@@ -60,6 +60,9 @@ pub struct AdapterConfig {
     pub injection_layer: Option<usize>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub per_layer: Option<bool>,
+    /// Prefix only: zero-init gains on the prefix's attention.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub gated: Option<bool>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub adapter_kind: Option<AdapterKind>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -82,6 +85,7 @@ const KNOWN_KEYS: &[&str] = &[
     "num_virtual_tokens",
     "injection_layer",
     "per_layer",
+    "gated",
     "adapter_kind",
     "hidden",
 ];
@@ -121,6 +125,7 @@ impl AdapterConfig {
             num_virtual_tokens: None,
             injection_layer: None,
             per_layer: None,
+            gated: None,
             adapter_kind: None,
             hidden: None,
         };
@@ -141,6 +146,7 @@ impl AdapterConfig {
                 c.num_virtual_tokens = Some(spec.prefix_tokens);
                 c.injection_layer = Some(spec.prefix_layer);
                 c.per_layer = Some(spec.prefix_per_layer);
+                c.gated = Some(spec.prefix_gate);
             }
             Method::Adapter => {
                 c.adapter_kind = Some(spec.adapter_kind);
@@ -282,6 +288,7 @@ impl AdapterConfig {
                 spec.prefix_tokens = need(self.num_virtual_tokens, "num_virtual_tokens")?;
                 spec.prefix_layer = need(self.injection_layer, "injection_layer")?;
                 spec.prefix_per_layer = self.per_layer.unwrap_or(false);
+                spec.prefix_gate = self.gated.unwrap_or(false);
             }
             Method::Adapter => {
                 spec.adapter_kind = self

@@ -1,14 +1,16 @@
 //! `prefix`: m tokens at the input of layer K (and, with per-layer sets,
 //! of every later layer). Init zero, N(0, std 0.01), or the tokens of an
 //! adapter directory (the paper's second stage: prefixes pretrained over
-//! the training robots with the base frozen).
+//! the training robots with the base frozen). `--prefix-gate` adds each
+//! layer's zero gains on the prefix's attention, so the model starts at
+//! the base whatever the tokens' init.
 
 use super::net::Net;
 use super::spec::{MethodSpec, PrefixInit};
 use crate::device::Backend;
 use crate::exp::checkpoint::Checkpoint;
 use crate::model::init::{self, InitRng};
-use crate::model::prefix::{prefix_name, PrefixTokens};
+use crate::model::prefix::{prefix_gate_name, prefix_name, PrefixTokens};
 use crate::model::ActorCritic;
 use anyhow::{bail, Result};
 
@@ -64,10 +66,18 @@ pub fn attach<B: Backend>(
         };
         sets.push((k, model.add_param(b, &name, &data, &[m, d])));
     }
+    if spec.prefix_gate {
+        // Every layer that sees the prefix positions gets its own gains.
+        for k in spec.prefix_layer..model.config().layers {
+            let id = model.add_param(b, &prefix_gate_name(net.prefix(), k), &vec![0.0; d], &[d]);
+            net.get_mut(model).layers[k].gate = Some(id);
+        }
+    }
     net.get_mut(model).prefix = Some(PrefixTokens {
         m,
         layer: spec.prefix_layer,
         sets,
+        gated: spec.prefix_gate,
     });
     Ok(())
 }

@@ -65,6 +65,7 @@ impl Method {
                 "prefix_layer",
                 "prefix_per_layer",
                 "prefix_init",
+                "prefix_gate",
                 "critic",
             ],
         }
@@ -159,6 +160,10 @@ pub struct MethodSpec {
     pub prefix_layer: usize,
     pub prefix_per_layer: bool,
     pub prefix_init: PrefixInit,
+    /// Zero-init gains on the prefix's attention (runs before the option
+    /// existed have none).
+    #[serde(default)]
+    pub prefix_gate: bool,
     pub critic: Critic,
 }
 
@@ -208,6 +213,12 @@ pub struct MethodOptions {
     /// (default normal).
     #[arg(long)]
     pub prefix_init: Option<String>,
+    /// Attend to the prefix in a softmax of its own, times per-channel gains
+    /// that start at zero (LLaMA-Adapter's zero-init attention): training
+    /// starts exactly at the base.
+    #[arg(long)]
+    #[serde(default)]
+    pub prefix_gate: bool,
     /// same (the critic gets its own copy of the method) | full (the whole
     /// critic trains). Default same.
     #[arg(long, value_enum)]
@@ -236,6 +247,7 @@ impl MethodOptions {
         k(self.prefix_layer.is_some(), "prefix_layer");
         k(self.prefix_per_layer, "prefix_per_layer");
         k(self.prefix_init.is_some(), "prefix_init");
+        k(self.prefix_gate, "prefix_gate");
         k(self.critic.is_some(), "critic");
         v
     }
@@ -317,6 +329,7 @@ impl MethodOptions {
             prefix_layer,
             prefix_per_layer: self.prefix_per_layer,
             prefix_init: PrefixInit::parse(self.prefix_init.as_deref().unwrap_or("normal")),
+            prefix_gate: self.prefix_gate,
             critic: self.critic.unwrap_or(Critic::Same),
         })
     }

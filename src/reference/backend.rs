@@ -97,6 +97,16 @@ fn t(data: Vec<f32>, shape: &[usize]) -> CpuTensor {
     CpuTensor::new(data, shape)
 }
 
+/// `g [c]` against the last dimension of `x`.
+fn check_channels(x: &CpuTensor, g: &CpuTensor) {
+    assert!(
+        g.shape.len() == 1 && x.shape.last() == Some(&g.shape[0]),
+        "mul_channels: {:?} by gains {:?}",
+        x.shape,
+        g.shape
+    );
+}
+
 impl Backend for CpuBackend {
     type Tensor = CpuTensor;
 
@@ -137,6 +147,22 @@ impl Backend for CpuBackend {
             x.shape
         );
         t(elementwise::mask_rows(&x.data, &mask.data), &x.shape)
+    }
+    fn mul_channels(&self, x: &CpuTensor, g: &CpuTensor) -> CpuTensor {
+        check_channels(x, g);
+        t(elementwise::mul_channels(&x.data, &g.data), &x.shape)
+    }
+    fn mul_channels_backward(
+        &self,
+        x: &CpuTensor,
+        g: &CpuTensor,
+        dy: &CpuTensor,
+    ) -> (CpuTensor, CpuTensor) {
+        check_channels(x, g);
+        assert_eq!(x.shape, dy.shape, "mul_channels backward: x and dy differ");
+        let dx = t(elementwise::mul_channels(&dy.data, &g.data), &dy.shape);
+        let dg = elementwise::mul_channels_dg(&x.data, &dy.data, g.numel());
+        (dx, t(dg, &g.shape))
     }
     fn reshape(&self, a: &CpuTensor, shape: &[usize]) -> CpuTensor {
         assert_eq!(

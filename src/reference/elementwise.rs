@@ -37,6 +37,39 @@ pub fn mask_rows<F: Float>(x: &[F], mask: &[F]) -> Vec<F> {
     y
 }
 
+/// `x` by rows of `g.len()`, each times `g` channel by channel.
+pub fn mul_channels<F: Float>(x: &[F], g: &[F]) -> Vec<F> {
+    let c = g.len();
+    let mut y = par_zeros(x.len());
+    if c == 0 {
+        return y;
+    }
+    y.par_chunks_mut(c)
+        .zip(x.par_chunks(c))
+        .for_each(|(o, xr)| {
+            for ((o, &v), &w) in o.iter_mut().zip(xr).zip(g) {
+                *o = v * w;
+            }
+        });
+    y
+}
+
+/// `dg [c] = Σ_rows dy ⊙ x` over rows of `c`, summed in row order (one
+/// accumulator per channel, so the result does not depend on the threads).
+pub fn mul_channels_dg<F: Float>(x: &[F], dy: &[F], c: usize) -> Vec<F> {
+    assert_eq!(x.len(), dy.len(), "mul_channels backward: x and dy differ");
+    let mut dg = vec![F::ZERO; c];
+    if c == 0 {
+        return dg;
+    }
+    for (xr, dr) in x.chunks(c).zip(dy.chunks(c)) {
+        for ((a, &v), &d) in dg.iter_mut().zip(xr).zip(dr) {
+            *a = *a + v * d;
+        }
+    }
+    dg
+}
+
 pub fn relu<F: Float>(a: &[F]) -> Vec<F> {
     // SAFETY: each piece o gets o.len() values of a.
     unsafe {

@@ -69,6 +69,7 @@ struct MethodOptions {
     prefix_tokens: Option<usize>,
     prefix_layer: Option<usize>,
     prefix_per_layer: Option<bool>,
+    prefix_gate: Option<bool>,
     prefix_init: Option<String>,
     prefix_inits: Option<Vec<String>>,
     critic: Option<String>,

@@ -132,6 +132,18 @@ impl Backend for Counting {
     fn mask_rows(&self, x: &CpuTensor, m: &CpuTensor) -> CpuTensor {
         self.inner.mask_rows(x, m)
     }
+    fn mul_channels(&self, x: &CpuTensor, g: &CpuTensor) -> CpuTensor {
+        self.inner.mul_channels(x, g)
+    }
+    fn mul_channels_backward(
+        &self,
+        x: &CpuTensor,
+        g: &CpuTensor,
+        dy: &CpuTensor,
+    ) -> (CpuTensor, CpuTensor) {
+        self.hit("mul_channels_backward");
+        self.inner.mul_channels_backward(x, g, dy)
+    }
     fn relu(&self, a: &CpuTensor) -> CpuTensor {
         self.inner.relu(a)
     }
