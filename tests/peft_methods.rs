@@ -389,7 +389,7 @@ fn trainable_counts_equal_their_closed_forms() {
 }
 
 #[test]
-fn lora_and_residual_adapter_start_exactly_at_the_base() {
+fn lora_residual_adapter_and_gated_prefix_start_exactly_at_the_base() {
     let b = CpuBackend::new();
     for task in [Task::Flat, Task::Obstacle] {
         let fx = fixture(&b, task, 21);
@@ -414,29 +414,15 @@ fn lora_and_residual_adapter_start_exactly_at_the_base() {
                 },
                 n,
             ),
-            // gated prefixes, whatever their tokens
-            spec(
-                Method::Prefix,
-                MethodOptions {
-                    prefix_tokens: Some(4),
-                    prefix_gate: true,
-                    ..o()
-                },
-                n,
-            ),
-            spec(
-                Method::Prefix,
-                MethodOptions {
-                    prefix_tokens: Some(2),
-                    prefix_layer: Some(0),
-                    prefix_per_layer: true,
-                    prefix_gate: true,
-                    ..o()
-                },
-                n,
-            ),
         ];
-        for s in starts_at_base {
+        // and gated prefixes, whatever their tokens
+        let gated: Vec<MethodSpec> = all_methods(n)
+            .into_iter()
+            .filter(|(l, _)| l.contains("gated"))
+            .map(|(_, s)| s)
+            .collect();
+        assert_eq!(gated.len(), 2);
+        for s in starts_at_base.into_iter().chain(gated) {
             let mut m = base(&b, &fx.cfg, 3);
             peft::apply(&b, &mut m, &s, 4, None).unwrap();
             let (mu, v) = m.act(&b, &fx.d.obs());
@@ -451,7 +437,7 @@ fn lora_and_residual_adapter_start_exactly_at_the_base() {
                 s.method
             );
         }
-        // A prefix or a direct adapter changes the outputs from step 0.
+        // An ungated prefix or a direct adapter changes the outputs from step 0.
         let mut m = base(&b, &fx.cfg, 3);
         peft::apply(&b, &mut m, &all_methods(n)[10].1, 4, None).unwrap();
         assert_ne!(m.act(&b, &fx.d.obs()).0.data, mu0.data);
