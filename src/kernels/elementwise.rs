@@ -1,6 +1,6 @@
 //! Launcher of shaders/elementwise.wgsl: add, scale, ReLU and its backward,
-//! channel gains and their backward, concat-broadcast and masked token means (chunked over rows or batches
-//! where a tensor exceeds one binding).
+//! channel gains and their backward, concat-broadcast and masked token
+//! means (chunked over rows or batches where a tensor exceeds one binding).
 
 use crate::device::runtime::{Access, Access::*, Kernel, Runtime, Slice, WG};
 use crate::device::tensor::GpuTensor;

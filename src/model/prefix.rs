@@ -3,8 +3,10 @@
 //! with no positional embedding and never masked. Every later layer keeps
 //! the m positions; with one set per layer, the m positions at the input of
 //! each layer k > K are replaced by that layer's own set. The decoders read
-//! only the limb positions. A gated prefix (`gated`) reaches the limbs only
-//! through each layer's gains, which start at zero.
+//! only the limb positions. A gated prefix (each layer from K on holding
+//! `EncoderLayer::gate`) reaches the limbs only through those gains, which
+//! start at zero (LLaMA-Adapter's zero-init attention), so training starts
+//! at the base.
 
 use super::params::ParamId;
 
@@ -16,10 +18,6 @@ pub struct PrefixTokens {
     /// `(layer k, P_k [m, d])`, ascending from K: one set, or one for each of
     /// K, K+1, …, L−1.
     pub sets: Vec<(usize, ParamId)>,
-    /// Gated (LLaMA-Adapter's zero-init attention): every layer from K on
-    /// attends to the prefix in a softmax of its own, times its gains
-    /// (`EncoderLayer::gate`, zero at init), so training starts at the base.
-    pub gated: bool,
 }
 
 impl PrefixTokens {

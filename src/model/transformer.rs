@@ -164,14 +164,21 @@ impl TransformerNet {
         // never masked; gated ones are masked here and attended to in a
         // second, prefix-only attention.
         let mut cur_seq = seq;
-        let gated = self.prefix.as_ref().is_some_and(|p| p.gated);
+        let gated = self
+            .prefix
+            .as_ref()
+            .is_some_and(|p| self.layers[p.layer].gate.is_some());
         let ext_mask = self.prefix.as_ref().map(|p| {
-            let pad = b.upload(&vec![if gated { 1.0 } else { 0.0 }; p.m], &[p.m, 1]);
+            let pad = if gated {
+                b.upload(&vec![1.0; p.m], &[p.m, 1])
+            } else {
+                b.zeros(&[p.m, 1])
+            };
             let m3 = b.reshape(inp.mask, &[bsz, seq, 1]);
             let e = b.prefix_concat(&pad, &m3);
             b.reshape(&e, &[bsz, p.m + seq])
         });
-        let prefix_only = self.prefix.as_ref().filter(|p| p.gated).map(|p| {
+        let prefix_only = self.prefix.as_ref().filter(|_| gated).map(|p| {
             let limbs = b.upload(&vec![1.0; bsz * seq], &[bsz, seq, 1]);
             let e = b.prefix_concat(&b.zeros(&[p.m, 1]), &limbs);
             b.reshape(&e, &[bsz, p.m + seq])

@@ -77,7 +77,6 @@ pub fn attach<B: Backend>(
         m,
         layer: spec.prefix_layer,
         sets,
-        gated: spec.prefix_gate,
     });
     Ok(())
 }
