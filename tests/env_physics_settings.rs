@@ -348,6 +348,87 @@ fn the_pyramidal_cone_lets_a_diagonal_slide_go_root_two_further() {
     }
 }
 
+/// A capsule torso lying on the ground along the diagonal (1, 1), with the
+/// box robot's small hinge limb on top.
+fn diagonal_capsule_robot() -> RobotTemplate {
+    let xml = r#"<mujoco model="unimal">
+  <compiler angle="degree"/>
+  <option timestep=".005"><flag filterparent="disable"/></option>
+  <worldbody>
+    <body name="torso/0" pos="0 0 0.05">
+      <joint name="root" type="free" limited="false" damping="0" armature="0" stiffness="0"/>
+      <geom name="torso/0" type="capsule" fromto="-0.2 -0.2 0 0.2 0.2 0" size="0.05" density="500" friction="0.7 0.1 0.1"/>
+      <body name="limb/1" pos="0 0 0.05">
+        <joint name="limbx/1" type="hinge" axis="1 0 0" pos="0 0 0" range="-30 30"
+               limited="true" damping="5" stiffness="10" armature="0.01"/>
+        <geom name="limb/1" type="capsule" fromto="0 0 0 0 0 0.1" size="0.02" density="100"/>
+      </body>
+    </body>
+  </worldbody>
+  <actuator><motor joint="limbx/1" gear="10" ctrlrange="-1 1" ctrllimited="true"/></actuator>
+</mujoco>"#;
+    RobotTemplate::from_str(xml, Path::new("capsule.xml")).unwrap()
+}
+
+#[test]
+fn the_pyramid_of_a_capsule_on_the_floor_lies_along_its_axis() {
+    // MuJoCo's capsule-plane contact takes the capsule's axis as its first
+    // friction direction (mjc_PlaneCapsule), so a capsule sliding along its
+    // own axis meets a vertex of the diamond: the full mu f_n, as under the
+    // circle, even when the axis is a world diagonal. In the world's x / y
+    // frame it would slide root two as far.
+    let axis = 4.0 / (2.0 * 0.7 * 9.81);
+    for base in [
+        PhysicsParams {
+            solver_iterations: 2,
+            ..PhysicsParams::fast()
+        },
+        PhysicsParams::default(),
+    ] {
+        let cone = |c: FrictionCone| {
+            let p = PhysicsParams {
+                friction_cone: c,
+                ..base
+            };
+            slide_along(diagonal_capsule_robot(), p, [1.0, 1.0])
+        };
+        let (e, p) = (cone(FrictionCone::Elliptic), cone(FrictionCone::Pyramidal));
+        assert!(
+            (e - axis).abs() < 0.05,
+            "elliptic along the axis: {e} vs {axis}"
+        );
+        assert!(
+            (p - e).abs() < 0.02,
+            "pyramidal along the axis {p} vs elliptic {e}"
+        );
+    }
+    // the frame itself, against MuJoCo 4.0.1's d.contact.frame: a capsule
+    // from (-0.2, -0.1, 0) to (0.2, 0.1, 0.02) on the floor has the first
+    // tangent (-0.894, -0.447, 0); a sphere's is the world y axis
+    use rapier3d::dynamics::{mujoco_default_tangent, mujoco_friction_tangent};
+    use rapier3d::math::{Pose, Vector};
+    use rapier3d::parry::shape::{Capsule, HalfSpace};
+    let capsule = Capsule::new(
+        Vector::new(-0.2, -0.1, 0.0),
+        Vector::new(0.2, 0.1, 0.02),
+        0.05,
+    );
+    let floor = HalfSpace::new(Vector::Z);
+    let id = Pose::IDENTITY;
+    let t = mujoco_friction_tangent((&floor, &id), (&capsule, &id), Vector::Z).unwrap();
+    let mj = Vector::new(-0.894, -0.447, 0.0).normalize();
+    assert!(
+        t.dot(mj).abs() > 0.999_99,
+        "capsule tangent {t:?} vs MuJoCo's {mj:?}"
+    );
+    assert!(mujoco_friction_tangent((&floor, &id), (&floor, &id), Vector::Z).is_none());
+    assert!((mujoco_default_tangent(Vector::Z) - Vector::Y).length() < 1e-6);
+    // a normal near y takes z as its seed
+    let n = Vector::new(0.0, 0.8, 0.6);
+    let t = mujoco_default_tangent(n);
+    assert!(t.dot(n).abs() < 1e-6 && t.z > 0.0, "{t:?}");
+}
+
 #[test]
 fn the_pyramid_projection_is_the_nearest_point_of_the_diamond() {
     use rapier3d::dynamics::project_onto_friction_pyramid as project;
