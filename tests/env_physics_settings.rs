@@ -505,12 +505,11 @@ fn max_friction_rule_takes_the_larger_coefficient() {
     );
 }
 
-/// A `[physics]` section that names nothing is `fast` (docs/FIDELITY.md:
-/// no measured setting keeps more of a trained policy's return in MuJoCo),
-/// and `fast` spelled out with the candidate's three overrides (2 substeps,
-/// soft limits at 30 Hz) steps differently.
+/// The default profile is `mujoco-pyramidal`: an empty section, the
+/// profile named, and `mujoco` with the pyramid and 0.03 m spelled out all
+/// step alike; `mujoco` (the circle) and `fast` step differently.
 #[test]
-fn default_profile_is_mujoco() {
+fn default_profile_is_mujoco_pyramidal() {
     use morphadapt::sim::physics_config::PhysicsConfig;
     let t = generated_robot();
     let parse = |text: &str| -> PhysicsParams {
@@ -520,15 +519,15 @@ fn default_profile_is_mujoco() {
     };
     let default = parse("");
     assert_eq!(default, PhysicsParams::default());
-    assert_eq!(default, parse("profile = \"mujoco\"\n"));
+    assert_eq!(default, parse("profile = \"mujoco-pyramidal\"\n"));
+    let spelled =
+        parse("profile = \"mujoco\"\nfriction_cone = \"pyramidal\"\nprediction_distance = 0.03\n");
+    assert_eq!(default, spelled);
     let steps = 60;
     let d = trajectory(&t, default, steps);
-    assert_eq!(
-        max_diff(&d, &trajectory(&t, PhysicsParams::mujoco(), steps)),
-        0.0
-    );
-    // and not the fast profile, nor the mujoco one with spring contacts
+    assert_eq!(max_diff(&d, &trajectory(&t, spelled, steps)), 0.0);
+    // and not the mujoco profile (the circle), nor the fast one
+    let mujoco = PhysicsParams::mujoco();
+    assert!(max_diff(&d, &trajectory(&t, mujoco, steps)) > 1e-4);
     assert!(max_diff(&d, &trajectory(&t, PhysicsParams::fast(), steps)) > 1e-4);
-    let spring = parse("profile = \"mujoco\"\ncontacts = \"spring\"\n");
-    assert!(max_diff(&d, &trajectory(&t, spring, steps)) > 1e-4);
 }

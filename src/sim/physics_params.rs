@@ -1,5 +1,5 @@
 //! The physics settings of a simulation: how a 0.02 s control step is
-//! integrated and how contacts and joint limits behave. Two named profiles
+//! integrated and how contacts and joint limits behave. Named profiles
 //! (`Profile`); a run's `[physics]` section (`physics_config`) picks one and
 //! overrides single factors. How each factor was measured against MuJoCo:
 //! docs/FIDELITY.md, "Physics settings".
@@ -126,7 +126,7 @@ pub struct PhysicsParams {
 #[serde(rename_all = "lowercase")]
 pub enum Profile {
     /// The setting that keeps the most of a trained policy's return in
-    /// MuJoCo (docs/FIDELITY.md): today `mujoco`.
+    /// MuJoCo (docs/FIDELITY.md): today `mujoco-pyramidal`.
     #[default]
     Default,
     /// One rapier step per control step, one solver iteration, speculative
@@ -135,20 +135,26 @@ pub enum Profile {
     Fast,
     /// MuJoCo's step as far as rapier has it: 4 solver iterations (its
     /// 0.005 s), its soft joint limits, explicit Coriolis forces and its
-    /// soft contact normals (friction stays rapier's). Of the settings
-    /// measured, the one whose trained policies keep the most return in
-    /// MuJoCo (docs/FIDELITY.md), at about half `fast`'s speed.
+    /// soft contact normals, with rapier's circular friction bound. The
+    /// default before `mujoco-pyramidal`, at about 0.8× MuJoCo's speed.
     Mujoco,
+    /// `mujoco` with MuJoCo's default friction bound, the pyramid, in
+    /// MuJoCo's contact frame, and speculative contacts from 0.03 m: its
+    /// walking bases keep the most return in MuJoCo (docs/FIDELITY.md).
+    #[serde(rename = "mujoco-pyramidal")]
+    #[value(name = "mujoco-pyramidal")]
+    MujocoPyramidal,
 }
 
 impl Profile {
-    pub const NAMES: [&'static str; 3] = ["default", "fast", "mujoco"];
+    pub const NAMES: [&'static str; 4] = ["default", "fast", "mujoco", "mujoco-pyramidal"];
 
     pub fn name(self) -> &'static str {
         match self {
             Profile::Default => "default",
             Profile::Fast => "fast",
             Profile::Mujoco => "mujoco",
+            Profile::MujocoPyramidal => "mujoco-pyramidal",
         }
     }
 
@@ -156,7 +162,7 @@ impl Profile {
         match self {
             Profile::Fast => PhysicsParams::fast(),
             Profile::Mujoco => PhysicsParams::mujoco(),
-            Profile::Default => PhysicsParams::mujoco(),
+            Profile::MujocoPyramidal | Profile::Default => PhysicsParams::mujoco_pyramidal(),
         }
     }
 }
@@ -220,6 +226,20 @@ impl PhysicsParams {
     }
 }
 
+impl PhysicsParams {
+    /// The `mujoco-pyramidal` profile: `mujoco` with the pyramidal friction
+    /// cone (in MuJoCo's contact frame, vendor/rapier3d/PATCHED.md) and
+    /// speculative contacts from 0.03 m instead of 0.02 m, which hold 96 of
+    /// the 100 training robots' drops where 0.02 m holds 93.
+    pub fn mujoco_pyramidal() -> Self {
+        Self {
+            friction_cone: FrictionCone::Pyramidal,
+            prediction_distance: 0.03,
+            ..Self::mujoco()
+        }
+    }
+}
+
 /// MuJoCo's solreflimit 0.02 / 1 with solimplimit's dmax 0.99 as a
 /// natural frequency: 1 / (2π · 0.99 · 0.02) Hz.
 pub const MUJOCO_LIMIT_HZ: f64 = 8.038_5;
@@ -273,6 +293,23 @@ mod tests {
             ..m
         };
         assert_eq!(back, f);
+    }
+
+    #[test]
+    fn the_default_is_mujoco_with_the_pyramid_and_contacts_from_3_cm() {
+        let (d, m) = (PhysicsParams::default(), PhysicsParams::mujoco());
+        assert_eq!(Profile::MujocoPyramidal.params(), d);
+        assert_eq!(Profile::MujocoPyramidal.name(), "mujoco-pyramidal");
+        assert_eq!(
+            (d.friction_cone, d.prediction_distance),
+            (FrictionCone::Pyramidal, 0.03)
+        );
+        let back = PhysicsParams {
+            friction_cone: m.friction_cone,
+            prediction_distance: m.prediction_distance,
+            ..d
+        };
+        assert_eq!(back, m);
     }
 
     #[test]
