@@ -221,15 +221,24 @@ fn soft_limits_give_way_as_far_as_their_stiffness_says() {
 /// A box torso (no joints but one stiff, unactuated-in-effect hinge) on
 /// the ground, optionally with its own friction.
 fn box_robot(friction: f32) -> RobotTemplate {
+    torso_robot(
+        &format!(r#"type="box" size="0.2 0.2 0.1" friction="{friction} 0.1 0.1""#),
+        0.1,
+    )
+}
+
+/// A robot of one torso geom (`geom`: its attributes), resting with its
+/// centre `half_height` above the ground, and a small hinge limb on top.
+fn torso_robot(geom: &str, half_height: f32) -> RobotTemplate {
     let xml = format!(
         r#"<mujoco model="unimal">
   <compiler angle="degree"/>
   <option timestep=".005"><flag filterparent="disable"/></option>
   <worldbody>
-    <body name="torso/0" pos="0 0 0.1">
+    <body name="torso/0" pos="0 0 {half_height}">
       <joint name="root" type="free" limited="false" damping="0" armature="0" stiffness="0"/>
-      <geom name="torso/0" type="box" size="0.2 0.2 0.1" density="500" friction="{friction} 0.1 0.1"/>
-      <body name="limb/1" pos="0 0 0.1">
+      <geom name="torso/0" {geom} density="500"/>
+      <body name="limb/1" pos="0 0 {half_height}">
         <joint name="limbx/1" type="hinge" axis="1 0 0" pos="0 0 0" range="-30 30"
                limited="true" damping="5" stiffness="10" armature="0.01"/>
         <geom name="limb/1" type="capsule" fromto="0 0 0 0 0 0.1" size="0.02" density="100"/>
@@ -239,7 +248,7 @@ fn box_robot(friction: f32) -> RobotTemplate {
   <actuator><motor joint="limbx/1" gear="10" ctrlrange="-1 1" ctrllimited="true"/></actuator>
 </mujoco>"#
     );
-    RobotTemplate::from_str(&xml, Path::new("box.xml")).unwrap()
+    RobotTemplate::from_str(&xml, Path::new("torso.xml")).unwrap()
 }
 
 /// Torso height after resting on the flat ground for 50 control steps.
@@ -311,20 +320,8 @@ fn the_pyramidal_cone_lets_a_diagonal_slide_go_root_two_further() {
     // friction; on the diagonal the diamond |f₁| + |f₂| ≤ μ f_n holds only
     // μ f_n / √2, so the box slides √2 as far
     let axis = 4.0 / (2.0 * 0.7 * 9.81);
-    for base in [
-        PhysicsParams {
-            solver_iterations: 2,
-            ..PhysicsParams::fast()
-        },
-        PhysicsParams::default(),
-    ] {
-        let cone = |c: FrictionCone, dir: [f32; 2]| {
-            let p = PhysicsParams {
-                friction_cone: c,
-                ..base
-            };
-            slide_along(box_robot(0.7), p, dir)
-        };
+    for base in cone_bases() {
+        let cone = |c: FrictionCone, dir: [f32; 2]| slide_in_cone(box_robot(0.7), base, c, dir);
         let (ex, ed) = (
             cone(FrictionCone::Elliptic, [1.0, 0.0]),
             cone(FrictionCone::Elliptic, [1.0, 1.0]),
@@ -348,26 +345,33 @@ fn the_pyramidal_cone_lets_a_diagonal_slide_go_root_two_further() {
     }
 }
 
-/// A capsule torso lying on the ground along the diagonal (1, 1), with the
-/// box robot's small hinge limb on top.
+/// A capsule torso lying on the ground along the diagonal (1, 1).
 fn diagonal_capsule_robot() -> RobotTemplate {
-    let xml = r#"<mujoco model="unimal">
-  <compiler angle="degree"/>
-  <option timestep=".005"><flag filterparent="disable"/></option>
-  <worldbody>
-    <body name="torso/0" pos="0 0 0.05">
-      <joint name="root" type="free" limited="false" damping="0" armature="0" stiffness="0"/>
-      <geom name="torso/0" type="capsule" fromto="-0.2 -0.2 0 0.2 0.2 0" size="0.05" density="500" friction="0.7 0.1 0.1"/>
-      <body name="limb/1" pos="0 0 0.05">
-        <joint name="limbx/1" type="hinge" axis="1 0 0" pos="0 0 0" range="-30 30"
-               limited="true" damping="5" stiffness="10" armature="0.01"/>
-        <geom name="limb/1" type="capsule" fromto="0 0 0 0 0 0.1" size="0.02" density="100"/>
-      </body>
-    </body>
-  </worldbody>
-  <actuator><motor joint="limbx/1" gear="10" ctrlrange="-1 1" ctrllimited="true"/></actuator>
-</mujoco>"#;
-    RobotTemplate::from_str(xml, Path::new("capsule.xml")).unwrap()
+    torso_robot(
+        r#"type="capsule" fromto="-0.2 -0.2 0 0.2 0.2 0" size="0.05" friction="0.7 0.1 0.1""#,
+        0.05,
+    )
+}
+
+/// The two settings the cone tests run on: `fast` with 2 iterations, and
+/// the default's joints and contacts.
+fn cone_bases() -> [PhysicsParams; 2] {
+    [
+        PhysicsParams {
+            solver_iterations: 2,
+            ..PhysicsParams::fast()
+        },
+        PhysicsParams::default(),
+    ]
+}
+
+/// `slide_along` under `base` with the friction cone `c`.
+fn slide_in_cone(t: RobotTemplate, base: PhysicsParams, c: FrictionCone, dir: [f32; 2]) -> f32 {
+    let p = PhysicsParams {
+        friction_cone: c,
+        ..base
+    };
+    slide_along(t, p, dir)
 }
 
 #[test]
@@ -378,20 +382,8 @@ fn the_pyramid_of_a_capsule_on_the_floor_lies_along_its_axis() {
     // circle, even when the axis is a world diagonal. In the world's x / y
     // frame it would slide root two as far.
     let axis = 4.0 / (2.0 * 0.7 * 9.81);
-    for base in [
-        PhysicsParams {
-            solver_iterations: 2,
-            ..PhysicsParams::fast()
-        },
-        PhysicsParams::default(),
-    ] {
-        let cone = |c: FrictionCone| {
-            let p = PhysicsParams {
-                friction_cone: c,
-                ..base
-            };
-            slide_along(diagonal_capsule_robot(), p, [1.0, 1.0])
-        };
+    for base in cone_bases() {
+        let cone = |c: FrictionCone| slide_in_cone(diagonal_capsule_robot(), base, c, [1.0, 1.0]);
         let (e, p) = (cone(FrictionCone::Elliptic), cone(FrictionCone::Pyramidal));
         assert!(
             (e - axis).abs() < 0.05,
