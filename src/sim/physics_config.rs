@@ -305,13 +305,15 @@ mod tests {
     fn a_stored_config_without_physics_ran_fast() {
         let c = PhysicsConfig::of_stored("seed = 1\n[env]\ntask = \"flat\"\n", "old.toml").unwrap();
         assert_eq!(c.params(), PhysicsParams::fast());
-        // a stored section without `contacts` was written before the key
-        // existed, by builds whose contacts were all springs
+        // a stored section without `contacts` or `friction_cone` was written
+        // before the key existed, by builds whose contacts were all springs
+        // under the circle
         let c = PhysicsConfig::of_stored("[physics]\nprofile = \"default\"\n", "new.toml").unwrap();
         assert_eq!(
             c.params(),
             PhysicsParams {
                 contacts: Contacts::Spring,
+                friction_cone: FrictionCone::Elliptic,
                 ..PhysicsParams::default()
             }
         );
