@@ -1,7 +1,8 @@
 //! The `[physics]` section of a run config and its command-line form:
-//! a profile (`default` | `fast` | `mujoco` | `mujoco-pyramidal`) plus overrides of single factors. A run
-//! stores its physics with every factor written out (`explicit`), so its
-//! config states the physics it ran even if a profile changes later.
+//! a profile (`default` | `fast` | `mujoco` | `mujoco-pyramidal`) plus
+//! overrides of single factors. A run stores its physics with every factor
+//! written out (`explicit`), so its config states the physics it ran even
+//! if a profile changes later.
 
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};

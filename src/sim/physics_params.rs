@@ -224,9 +224,7 @@ impl PhysicsParams {
             ..Self::fast()
         }
     }
-}
 
-impl PhysicsParams {
     /// The `mujoco-pyramidal` profile: `mujoco` with the pyramidal friction
     /// cone (in MuJoCo's contact frame, vendor/rapier3d/PATCHED.md) and
     /// speculative contacts from 0.03 m instead of 0.02 m, which hold 96 of
