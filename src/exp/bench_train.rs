@@ -201,11 +201,21 @@ impl BackendJob for Bench<'_> {
             }
             Ok(())
         };
+        // `bench finetune` draws its own bar over the methods
+        let bar = if self.spec.is_none() {
+            crate::util::progress::bar(
+                (a.iters.max(1) + a.rollout_iters.max(1)) as u64,
+                "updates, then rollout forwards",
+            )
+        } else {
+            indicatif::ProgressBar::hidden()
+        };
         step(&mut m)?;
         b.sync();
         let t0 = Instant::now();
         for _ in 0..a.iters.max(1) {
             step(&mut m)?;
+            bar.inc(1);
         }
         b.sync();
         let update_s = t0.elapsed().as_secs_f64() / a.iters.max(1) as f64;
@@ -229,8 +239,10 @@ impl BackendJob for Bench<'_> {
         let t0 = Instant::now();
         for _ in 0..a.rollout_iters.max(1) {
             rollout();
+            bar.inc(1);
         }
         let rollout_s = t0.elapsed().as_secs_f64() / a.rollout_iters.max(1) as f64;
+        bar.finish_and_clear();
         let cost = self.spec.map(|_| {
             let c = crate::peft::Counts::of(&m);
             MethodCost {

@@ -124,7 +124,10 @@ fn eval_on<B: Backend, F: EnvFactory>(
     let std = model.std() as f64;
     let mut policy = DevicePolicy::new(b, model);
     let mut rows = Vec::new();
+    let bar = crate::util::progress::bar(robots.len() as u64, "robots");
+    bar.tick();
     for (k, r) in robots.iter().enumerate() {
+        bar.set_message(robot_name(r));
         let env = factory.make(
             std::slice::from_ref(r),
             &task,
@@ -145,7 +148,9 @@ fn eval_on<B: Backend, F: EnvFactory>(
             std_return: std,
             episodes: rets.len(),
         });
+        bar.inc(1);
     }
+    bar.finish_and_clear();
     let mean_return = rows.iter().map(|r| r.mean_return).sum::<f64>() / rows.len().max(1) as f64;
     Ok(EvalReport {
         robots: rows,

@@ -162,6 +162,8 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
             let mut actions = vec![0.0f32; num_envs * super::layout::ACT_SLOTS];
             // Warm-up (page-in, first contacts).
             venv.step(&actions);
+            let bar = crate::util::progress::bar(a.steps as u64, "steps");
+            bar.tick();
             let c0 = process_cpu_seconds();
             let t0 = Instant::now();
             for _ in 0..a.steps {
@@ -169,8 +171,10 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
                     *x = rng.gen_range(-1.0..=1.0);
                 }
                 venv.step(&actions);
+                bar.inc(1);
             }
             let dt = t0.elapsed().as_secs_f64();
+            bar.finish_and_clear();
             let cpu = match (c0, process_cpu_seconds()) {
                 (Some(a), Some(b)) if b > a => Some(b - a),
                 _ => None,

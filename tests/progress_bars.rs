@@ -1,0 +1,143 @@
+//! Progress bars on long commands: drawn on a terminal, absent from a pipe.
+//! The terminal is a pseudo-terminal from util-linux's `script` (Debian's
+//! essential bsdutils), which records what the command draws.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+const CFG: &str = r#"
+seed = 3
+[env]
+task = "flat"
+num_robots = 2
+[model]
+d_model = 8
+layers = 1
+heads = 2
+ff = 16
+[ppo]
+num_envs = 2
+timesteps = 24
+total_env_steps = 96
+epochs = 1
+minibatch = 24
+lr = 1e-3
+[run]
+checkpoint_every = 1
+"#;
+
+fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_morphadapt")
+}
+
+/// Two generated robots and a tiny pretrain run over them.
+fn fixture() -> (PathBuf, PathBuf) {
+    let d = std::env::temp_dir().join(format!("morphadapt-progress-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    morphadapt::sim::generate::write_random(2, 11, &d.join("robots")).unwrap();
+    let cfg = d.join("cfg.toml");
+    std::fs::write(&cfg, CFG).unwrap();
+    let run = d.join("run");
+    let o = Command::new(bin())
+        .args(["pretrain", "--config", s(&cfg), "--robots"])
+        .arg(d.join("robots"))
+        .args(["--out", s(&run), "--device", "cpu"])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    (d, run)
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+/// What `args` writes to a terminal (stdout and stderr together).
+fn on_terminal(args: &[&str]) -> String {
+    let cmd = std::iter::once(bin())
+        .chain(args.iter().copied())
+        .map(|a| format!("'{a}'"))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let o = Command::new("script")
+        .args(["-qec", &cmd, "/dev/null"])
+        .output()
+        .expect("util-linux `script` runs");
+    assert!(
+        o.status.success(),
+        "script -c {cmd}: {}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// stderr of `args` run with pipes.
+fn piped_stderr(args: &[&str]) -> String {
+    let o = Command::new(bin()).args(args).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn eval_and_benches_draw_a_bar_on_a_terminal_only() {
+    let (d, run) = fixture();
+    let robots = d.join("robots");
+    let eval = [
+        "eval",
+        "--checkpoint",
+        s(&run),
+        "--episodes",
+        "1",
+        "--device",
+        "cpu",
+    ];
+    let tty = on_terminal(&eval);
+    assert!(
+        tty.contains("/2 robots"),
+        "eval drew no bar over its robots: {tty:?}"
+    );
+    let piped = piped_stderr(&eval);
+    assert!(
+        !piped.contains("/2 robots"),
+        "a bar in eval's piped stderr: {piped:?}"
+    );
+
+    let bench = ["bench", "env", "--robots", s(&robots), "--steps", "30"];
+    let tty = on_terminal(&bench);
+    assert!(tty.contains("/30 steps"), "bench env drew no bar: {tty:?}");
+    let piped = piped_stderr(&bench);
+    assert!(
+        !piped.contains("/30 steps"),
+        "a bar in bench env's piped stderr: {piped:?}"
+    );
+
+    // a tiny model's update and rollout forward: 2 + 3 bar steps
+    let cfg = d.join("cfg.toml");
+    let train = [
+        "bench",
+        "train",
+        "--config",
+        s(&cfg),
+        "--device",
+        "cpu",
+        "--batch",
+        "48",
+        "--envs",
+        "4",
+        "--iters",
+        "2",
+        "--rollout-iters",
+        "3",
+    ];
+    let tty = on_terminal(&train);
+    assert!(
+        tty.contains("/5 updates"),
+        "bench train drew no bar: {tty:?}"
+    );
+    let piped = piped_stderr(&train);
+    assert!(
+        !piped.contains("/5 updates"),
+        "a bar in bench train's piped stderr: {piped:?}"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}
