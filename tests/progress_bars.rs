@@ -78,6 +78,18 @@ fn piped_stderr(args: &[&str]) -> String {
     String::from_utf8_lossy(&o.stderr).into_owned()
 }
 
+/// `args` draws `bar` (e.g. "/2 robots": position/length and what it
+/// counts) on a terminal, and nothing of it into a pipe.
+fn draws_on_terminal_only(args: &[&str], bar: &str) {
+    let tty = on_terminal(args);
+    assert!(tty.contains(bar), "{args:?} drew no `{bar}` bar: {tty:?}");
+    let piped = piped_stderr(args);
+    assert!(
+        !piped.contains(bar),
+        "a bar in {args:?}'s piped stderr: {piped:?}"
+    );
+}
+
 #[test]
 fn eval_and_benches_draw_a_bar_on_a_terminal_only() {
     let (d, run) = fixture();
@@ -91,26 +103,9 @@ fn eval_and_benches_draw_a_bar_on_a_terminal_only() {
         "--device",
         "cpu",
     ];
-    let tty = on_terminal(&eval);
-    assert!(
-        tty.contains("/2 robots"),
-        "eval drew no bar over its robots: {tty:?}"
-    );
-    let piped = piped_stderr(&eval);
-    assert!(
-        !piped.contains("/2 robots"),
-        "a bar in eval's piped stderr: {piped:?}"
-    );
-
+    draws_on_terminal_only(&eval, "/2 robots");
     let bench = ["bench", "env", "--robots", s(&robots), "--steps", "30"];
-    let tty = on_terminal(&bench);
-    assert!(tty.contains("/30 steps"), "bench env drew no bar: {tty:?}");
-    let piped = piped_stderr(&bench);
-    assert!(
-        !piped.contains("/30 steps"),
-        "a bar in bench env's piped stderr: {piped:?}"
-    );
-
+    draws_on_terminal_only(&bench, "/30 steps");
     // a tiny model's update and rollout forward: 2 + 3 bar steps
     let cfg = d.join("cfg.toml");
     let train = [
@@ -129,15 +124,6 @@ fn eval_and_benches_draw_a_bar_on_a_terminal_only() {
         "--rollout-iters",
         "3",
     ];
-    let tty = on_terminal(&train);
-    assert!(
-        tty.contains("/5 updates"),
-        "bench train drew no bar: {tty:?}"
-    );
-    let piped = piped_stderr(&train);
-    assert!(
-        !piped.contains("/5 updates"),
-        "a bar in bench train's piped stderr: {piped:?}"
-    );
+    draws_on_terminal_only(&train, "/5 updates");
     std::fs::remove_dir_all(&d).ok();
 }
