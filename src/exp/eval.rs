@@ -125,7 +125,6 @@ fn eval_on<B: Backend, F: EnvFactory>(
     let mut policy = DevicePolicy::new(b, model);
     let mut rows = Vec::new();
     let bar = crate::util::progress::bar(robots.len() as u64, "robots");
-    bar.tick();
     for (k, r) in robots.iter().enumerate() {
         bar.set_message(robot_name(r));
         let env = factory.make(

@@ -163,7 +163,6 @@ pub fn run_bench_env(a: &BenchEnvArgs) -> Result<()> {
             // Warm-up (page-in, first contacts).
             venv.step(&actions);
             let bar = crate::util::progress::bar(a.steps as u64, "steps");
-            bar.tick();
             let c0 = process_cpu_seconds();
             let t0 = Instant::now();
             for _ in 0..a.steps {

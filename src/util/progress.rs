@@ -3,7 +3,8 @@
 
 use indicatif::{ProgressBar, ProgressStyle};
 
-/// A bar of `len` steps counting `what`, with elapsed time and ETA.
+/// A bar of `len` steps counting `what`, with elapsed time and ETA, drawn
+/// at once (a slow first step shows it at 0, not blank).
 pub fn bar(len: u64, what: &str) -> ProgressBar {
     let b = ProgressBar::new(len);
     b.set_style(
@@ -12,5 +13,6 @@ pub fn bar(len: u64, what: &str) -> ProgressBar {
         ))
         .expect("valid template"),
     );
+    b.tick();
     b
 }
