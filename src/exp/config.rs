@@ -106,6 +106,16 @@ pub struct PpoConfig {
     /// Iterations of uniform robot sampling before the ∝ 1/episode-length one.
     #[serde(default = "d_uniform_iters")]
     pub uniform_sampling_iters: usize,
+    /// First iterations whose update trains the critic alone (the actor's
+    /// trainable tensors take no step). Finetuning: a base's critic has never
+    /// seen the new robot, and the actor's first steps along its advantages
+    /// move the policy off the base before the values are right. Default 0.
+    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    pub critic_warmup_iters: usize,
+}
+
+fn is_zero_usize(v: &usize) -> bool {
+    *v == 0
 }
 
 fn is_zero(v: &f64) -> bool {
@@ -453,6 +463,24 @@ mod tests {
         let e = format!("{:#}", Config::parse(&bad, "bad.toml").unwrap_err());
         assert!(
             e.contains("ppo.alive_bonus = -1") && e.contains("bad.toml"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_critic_warmup_is_off_unless_set_and_unwritten_when_off() {
+        // unwritten when off: configs of runs made before the key read the same
+        let c = Config::parse(GOOD, "good.toml").unwrap();
+        assert_eq!(c.ppo.critic_warmup_iters, 0);
+        assert!(!c.to_toml().contains("critic_warmup_iters"));
+        let on = GOOD.replace("minibatch = 8", "minibatch = 8\ncritic_warmup_iters = 3");
+        let c = Config::parse(&on, "on.toml").unwrap();
+        assert_eq!(c.ppo.critic_warmup_iters, 3);
+        assert_eq!(Config::parse(&c.to_toml(), "round").unwrap(), c);
+        let bad = GOOD.replace("minibatch = 8", "minibatch = 8\ncritic_warmup_iters = -1");
+        let e = format!("{:#}", Config::parse(&bad, "bad.toml").unwrap_err());
+        assert!(
+            e.contains("critic_warmup_iters") && e.contains("bad.toml"),
             "{e}"
         );
     }

@@ -12,6 +12,8 @@ pub struct DevicePolicy<'b, B: Backend> {
     pub b: &'b B,
     pub model: ActorCritic<B>,
     pending: Option<PpoGrads<B::Tensor>>,
+    /// The actor's trainable tensors while `freeze_actor(true)` holds them.
+    frozen: Vec<usize>,
 }
 
 impl<'b, B: Backend> DevicePolicy<'b, B> {
@@ -20,6 +22,7 @@ impl<'b, B: Backend> DevicePolicy<'b, B> {
             b,
             model,
             pending: None,
+            frozen: Vec::new(),
         }
     }
 }
@@ -110,5 +113,22 @@ impl<B: Backend> PolicyApi for DevicePolicy<'_, B> {
             .context("apply_gradients without compute_gradients")?;
         let norm = self.model.adam_step(self.b, &g.grads, &cfg.adam)?;
         Ok(self.b.read_scalar(&norm)[0] as f64)
+    }
+
+    fn freeze_actor(&mut self, frozen: bool) -> Result<usize> {
+        let store = self.model.params_mut();
+        if frozen && self.frozen.is_empty() {
+            self.frozen = (0..store.len())
+                .filter(|&i| store.trainable(i) && store.name(i).starts_with("mu_net."))
+                .collect();
+            for &i in &self.frozen {
+                store.param_mut(i).trainable = false;
+            }
+        } else if !frozen {
+            for i in std::mem::take(&mut self.frozen) {
+                store.param_mut(i).trainable = true;
+            }
+        }
+        Ok((0..store.len()).filter(|&i| store.trainable(i)).count())
     }
 }

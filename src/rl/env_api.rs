@@ -118,4 +118,10 @@ pub trait PolicyApi {
     fn gradient_norm(&mut self) -> Result<f64>;
     /// One Adam step with the last gradients; returns the pre-clip grad norm.
     fn apply_gradients(&mut self, cfg: &StepConfig) -> Result<f64>;
+    /// Freezes (true) or restores (false) the actor's trainable tensors, so
+    /// that gradients and Adam steps reach the critic alone; returns how many
+    /// tensors are trainable then (PPO's critic warm-up).
+    fn freeze_actor(&mut self, _frozen: bool) -> Result<usize> {
+        anyhow::bail!("this policy cannot train its critic alone (ppo.critic_warmup_iters)")
+    }
 }

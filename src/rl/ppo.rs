@@ -3,7 +3,8 @@
 //! bootstrap γ·V(final obs) on time-limit truncations, GAE, normalise the
 //! advantages over the whole rollout, then `epochs` passes of shuffled
 //! minibatches (forward, backward and Adam on the policy's device), stopping
-//! the update early when a minibatch's approx KL exceeds the target.
+//! the update early when a minibatch's approx KL exceeds the target. The
+//! first `critic_warmup_iters` updates step the critic alone.
 //!
 //! A minibatch whose loss or gradient norm is not finite (a NaN or an
 //! infinity anywhere in the gradients shows in their norm) takes no Adam
@@ -41,6 +42,16 @@ pub struct IterStats {
     pub updates: usize,
     /// Minibatches whose loss or gradients were not finite (no step taken).
     pub nonfinite_updates: usize,
+}
+
+/// What one iteration's update adds up.
+#[derive(Default)]
+struct Update {
+    sum: LossScalars,
+    evaluated: usize,
+    updates: usize,
+    grad_norm_sum: f64,
+    nonfinite: usize,
 }
 
 /// Non-finite updates in a row (across iterations) that stop the run.
@@ -173,6 +184,7 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
             max_iters: self.max_iters,
             warmup_iters: self.cfg.warmup_iters,
             warmup_factor: self.cfg.warmup_factor,
+            restart: self.cfg.critic_warmup_iters,
         }
     }
 
@@ -210,6 +222,63 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
         }
         self.current = Some(o.clone());
         o
+    }
+
+    /// `epochs` passes of shuffled minibatches over the rollout (stopping at
+    /// the KL target), one Adam step each.
+    fn update(
+        &mut self,
+        epochs: usize,
+        step_cfg: &StepConfig,
+        order: &mut ChaCha8Rng,
+    ) -> Result<Update> {
+        let mut u = Update::default();
+        'epochs: for _ in 0..epochs {
+            for idx in self.buffer.minibatch_indices(self.cfg.minibatch, order) {
+                let mb = self.buffer.gather(&idx);
+                let s = self.policy.compute_gradients(&mb, step_cfg)?;
+                let norm = if s.loss.is_finite() {
+                    self.policy.gradient_norm()?
+                } else {
+                    f64::NAN
+                };
+                if !norm.is_finite() {
+                    u.nonfinite += 1;
+                    self.nonfinite_in_a_row += 1;
+                    let what = if s.loss.is_finite() {
+                        format!("gradient norm {norm}")
+                    } else {
+                        format!("loss {}", s.loss)
+                    };
+                    log::warn!(
+                        "iteration {}: non-finite {what}: update skipped",
+                        self.state.iteration + 1
+                    );
+                    if self.nonfinite_in_a_row >= MAX_NONFINITE_IN_A_ROW {
+                        bail!(
+                            "iteration {}: {} PPO updates in a row had a non-finite loss or \
+                             gradient (the last: {what}); the run stops with the weights of \
+                             the last finite update (lower ppo.lr, or check the base's \
+                             weights and the rewards)",
+                            self.state.iteration + 1,
+                            self.nonfinite_in_a_row
+                        );
+                    }
+                    continue;
+                }
+                self.nonfinite_in_a_row = 0;
+                u.sum.pi_loss += s.pi_loss;
+                u.sum.val_loss += s.val_loss;
+                u.sum.approx_kl += s.approx_kl;
+                u.evaluated += 1;
+                if self.cfg.target_kl > 0.0 && s.approx_kl > self.cfg.target_kl {
+                    break 'epochs; // Metamorph: stop before this step
+                }
+                u.grad_norm_sum += self.policy.apply_gradients(step_cfg)?;
+                u.updates += 1;
+            }
+        }
+        Ok(u)
     }
 
     /// One full iteration: rollout, GAE, update.
@@ -291,54 +360,25 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
 
         // ---- update ----
         let mut order = stream(self.seed, it, MINIBATCH_ORDER);
-        let mut sum = LossScalars::default();
-        let (mut evaluated, mut updates, mut grad_norm_sum) = (0usize, 0usize, 0f64);
-        let mut nonfinite = 0usize;
-        'epochs: for _ in 0..self.cfg.epochs {
-            for idx in self
-                .buffer
-                .minibatch_indices(self.cfg.minibatch, &mut order)
-            {
-                let mb = self.buffer.gather(&idx);
-                let s = self.policy.compute_gradients(&mb, &step_cfg)?;
-                let norm = if s.loss.is_finite() {
-                    self.policy.gradient_norm()?
-                } else {
-                    f64::NAN
-                };
-                if !norm.is_finite() {
-                    nonfinite += 1;
-                    self.nonfinite_in_a_row += 1;
-                    let what = if s.loss.is_finite() {
-                        format!("gradient norm {norm}")
-                    } else {
-                        format!("loss {}", s.loss)
-                    };
-                    log::warn!("iteration {}: non-finite {what}: update skipped", it + 1);
-                    if self.nonfinite_in_a_row >= MAX_NONFINITE_IN_A_ROW {
-                        bail!(
-                            "iteration {}: {} PPO updates in a row had a non-finite loss or \
-                             gradient (the last: {what}); the run stops with the weights of \
-                             the last finite update (lower ppo.lr, or check the base's \
-                             weights and the rewards)",
-                            it + 1,
-                            self.nonfinite_in_a_row
-                        );
-                    }
-                    continue;
-                }
-                self.nonfinite_in_a_row = 0;
-                sum.pi_loss += s.pi_loss;
-                sum.val_loss += s.val_loss;
-                sum.approx_kl += s.approx_kl;
-                evaluated += 1;
-                if self.cfg.target_kl > 0.0 && s.approx_kl > self.cfg.target_kl {
-                    break 'epochs; // Metamorph: stop before this step
-                }
-                grad_norm_sum += self.policy.apply_gradients(&step_cfg)?;
-                updates += 1;
-            }
+        // critic warm-up: the actor's tensors sit out this update
+        let critic_only = it < self.cfg.critic_warmup_iters;
+        let epochs = if critic_only && self.policy.freeze_actor(true)? == 0 {
+            0 // nothing but the actor trains: the warm-up iteration only collects
+        } else {
+            self.cfg.epochs
+        };
+        let update = self.update(epochs, &step_cfg, &mut order);
+        if critic_only {
+            self.policy.freeze_actor(false)?;
         }
+        let update = update?;
+        let Update {
+            sum,
+            evaluated,
+            updates,
+            grad_norm_sum,
+            nonfinite,
+        } = update;
 
         log::info!(
             "iteration {}: rollout {:.2} s, update {:.2} s ({} Adam steps)",
