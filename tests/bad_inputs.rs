@@ -7,8 +7,10 @@
 //! Fixtures (built once): two generated robots, a tiny `policy init`
 //! checkpoint with an observation file, and a two-iteration pretrain run.
 
+mod run_common;
 use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::model::actor_critic::infer_config;
+use run_common::Tiny;
 use std::collections::BTreeMap;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -33,24 +35,20 @@ struct Fixtures {
     run: PathBuf,
 }
 
-const TINY: &str = r#"seed = 3
-[env]
-task = "flat"
-[model]
-d_model = 8
-layers = 1
-heads = 2
-ff = 16
-[ppo]
-num_envs = 2
-timesteps = 8
-total_env_steps = 32
-epochs = 1
-minibatch = 8
-lr = 1e-3
-[run]
-checkpoint_every = 1
-"#;
+/// The tiny run this file's tests train.
+fn tiny() -> String {
+    Tiny {
+        seed: 3,
+        num_robots: None,
+        num_envs: 2,
+        timesteps: 8,
+        total_env_steps: 32,
+        epochs: 1,
+        minibatch: 8,
+        checkpoint_every: Some(1),
+    }
+    .toml()
+}
 
 fn run_ok(c: &mut Command) {
     let o = c.output().unwrap();
@@ -108,7 +106,7 @@ fn fixtures() -> &'static Fixtures {
         );
         let obs_path = dir.join("obs.safetensors");
         obs.save(&obs_path).unwrap();
-        std::fs::write(dir.join("tiny.toml"), TINY).unwrap();
+        std::fs::write(dir.join("tiny.toml"), tiny()).unwrap();
         let run = dir.join("run");
         run_ok(
             bin()
@@ -1009,7 +1007,7 @@ fn bad_robot_files() {
     std::fs::copy(&good, robots.join("a.xml")).unwrap();
     std::fs::copy(robot_dir.join("range.xml"), robots.join("b.xml")).unwrap();
     let cfg = d.join("tiny.toml");
-    std::fs::write(&cfg, TINY).unwrap();
+    std::fs::write(&cfg, tiny()).unwrap();
     let mut cases = cases;
     let bad = s(&std::fs::canonicalize(robots.join("b.xml")).unwrap());
     cases.push(Case {
@@ -1083,8 +1081,8 @@ fn pretrain_cfg(name: &'static str, d: &Path, toml: &str, expect: &[&str]) -> Ca
 }
 
 fn tiny_with(from: &str, to: &str) -> String {
-    assert!(TINY.contains(from), "test edit does not apply: {from}");
-    TINY.replacen(from, to, 1)
+    assert!(tiny().contains(from), "test edit does not apply: {from}");
+    tiny().replacen(from, to, 1)
 }
 
 #[test]
@@ -1100,7 +1098,7 @@ fn bad_configs() {
         pretrain_cfg(
             "unknown section",
             &d,
-            &format!("{TINY}[optimiser]\nlr = 1\n"),
+            &(tiny() + "[optimiser]\nlr = 1\n"),
             &["unknown field `optimiser`"],
         ),
         pretrain_cfg(
@@ -1173,7 +1171,7 @@ fn bad_configs() {
         pretrain_cfg(
             "missing section",
             &d,
-            &TINY.replace("[ppo]", "[ppo_]"),
+            &tiny().replace("[ppo]", "[ppo_]"),
             &["unknown field `ppo_`"],
         ),
         pretrain_cfg(

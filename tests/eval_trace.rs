@@ -2,6 +2,7 @@
 //! return), its rewards are the torso's x steps, the actions are per motor
 //! and clipped, and the recorded start state is the env's.
 
+mod run_common;
 use morphadapt::device::DeviceArg;
 use morphadapt::exp::eval::{eval, EvalOptions};
 use morphadapt::exp::pretrain::{pretrain, PretrainOptions};
@@ -10,32 +11,29 @@ use morphadapt::rl::physics_env::PhysicsFactory;
 use morphadapt::sim::layout::OBS_DIM;
 use morphadapt::sim::task::TaskKind;
 use morphadapt::sim::vec_env::VecEnv;
+use run_common::Tiny;
 
-const CFG: &str = r#"
-seed = 3
-[env]
-task = "flat"
-num_robots = 2
-[model]
-d_model = 8
-layers = 1
-heads = 2
-ff = 16
-[ppo]
-num_envs = 2
-timesteps = 16
-total_env_steps = 32
-epochs = 1
-minibatch = 16
-lr = 1e-3
-"#;
+/// The tiny run this file's tests train.
+fn tiny() -> String {
+    Tiny {
+        seed: 3,
+        num_robots: Some(2),
+        num_envs: 2,
+        timesteps: 16,
+        total_env_steps: 32,
+        epochs: 1,
+        minibatch: 16,
+        checkpoint_every: None,
+    }
+    .toml()
+}
 
 #[test]
 fn trace_records_the_evaluated_episode() {
     let d = std::env::temp_dir().join(format!("morphadapt-trace-{}", std::process::id()));
     std::fs::remove_dir_all(&d).ok();
     morphadapt::sim::generate::write_random(2, 11, &d.join("robots")).unwrap();
-    std::fs::write(d.join("cfg.toml"), CFG).unwrap();
+    std::fs::write(d.join("cfg.toml"), tiny()).unwrap();
     let run = d.join("run");
     pretrain(
         &PretrainOptions {

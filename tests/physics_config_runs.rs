@@ -4,29 +4,15 @@
 //! it, a resume refuses a config whose physics was edited, a finetune
 //! without `[physics]` keeps its base's, and bad keys name key and file.
 
+mod run_common;
+use run_common::{s, Tiny};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-const CFG: &str = r#"
-seed = 2
-[env]
-task = "flat"
-num_robots = 2
-[model]
-d_model = 8
-layers = 1
-heads = 2
-ff = 16
-[ppo]
-num_envs = 2
-timesteps = 24
-total_env_steps = 96
-epochs = 1
-minibatch = 24
-lr = 1e-3
-[run]
-checkpoint_every = 1
-"#;
+/// The tiny run this file's tests train.
+fn tiny() -> String {
+    Tiny::new(2).toml()
+}
 
 /// A scratch directory with two generated robots under robots/, and the
 /// first robot's file.
@@ -71,10 +57,6 @@ fn mean_return(json: &str) -> f64 {
     v["mean_return"].as_f64().unwrap()
 }
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 #[test]
 fn runs_state_keep_and_evaluate_in_their_physics() {
     let (d, robot) = scratch("a");
@@ -82,7 +64,7 @@ fn runs_state_keep_and_evaluate_in_their_physics() {
     let cfg = d.join("cfg.toml");
     std::fs::write(
         &cfg,
-        format!("{CFG}\n[physics]\nprofile = \"fast\"\nsubsteps = 2\n"),
+        tiny() + "\n[physics]\nprofile = \"fast\"\nsubsteps = 2\n",
     )
     .unwrap();
     let a = d.join("a");
@@ -222,7 +204,7 @@ fn a_config_without_physics_runs_the_default_profile_and_flags_amend_it() {
     let cfg = d.join("cfg.toml");
     std::fs::write(
         &cfg,
-        CFG.replace("total_env_steps = 96", "total_env_steps = 48"),
+        tiny().replace("total_env_steps = 96", "total_env_steps = 48"),
     )
     .unwrap();
     let b = d.join("b");
@@ -246,7 +228,7 @@ fn a_config_without_physics_runs_the_default_profile_and_flags_amend_it() {
     assert_eq!(p["substeps"].as_integer(), Some(d0.substeps as i64));
 
     // an unknown key in [physics] names the key and the file
-    std::fs::write(&cfg, format!("{CFG}\n[physics]\nsubstep = 2\n")).unwrap();
+    std::fs::write(&cfg, tiny() + "\n[physics]\nsubstep = 2\n").unwrap();
     let e = fails(&[
         "pretrain",
         "--config",

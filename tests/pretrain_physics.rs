@@ -3,39 +3,35 @@
 //! same rows (determinism: same config, seed, device and threads), and
 //! eval's JSON has one entry per robot.
 
+mod run_common;
 use morphadapt::device::DeviceArg;
 use morphadapt::exp::eval::{eval, EvalOptions};
 use morphadapt::exp::metrics::read_rows;
 use morphadapt::exp::pretrain::{pretrain, PretrainOptions, RunLayout};
 use morphadapt::rl::physics_env::PhysicsFactory;
+use run_common::Tiny;
 use std::path::{Path, PathBuf};
 
-const CFG: &str = r#"
-seed = 2
-[env]
-task = "flat"
-num_robots = 2
-[model]
-d_model = 8
-layers = 1
-heads = 2
-ff = 16
-[ppo]
-num_envs = 3
-timesteps = 24
-total_env_steps = 144
-epochs = 2
-minibatch = 36
-lr = 1e-3
-[run]
-checkpoint_every = 1
-"#;
+/// The tiny run this file's tests train.
+fn tiny() -> String {
+    Tiny {
+        seed: 2,
+        num_robots: Some(2),
+        num_envs: 3,
+        timesteps: 24,
+        total_env_steps: 144,
+        epochs: 2,
+        minibatch: 36,
+        checkpoint_every: Some(1),
+    }
+    .toml()
+}
 
 fn setup() -> PathBuf {
     let d = std::env::temp_dir().join(format!("morphadapt-ptphys-{}", std::process::id()));
     std::fs::remove_dir_all(&d).ok();
     morphadapt::sim::generate::write_random(2, 7, &d.join("robots")).unwrap();
-    std::fs::write(d.join("cfg.toml"), CFG).unwrap();
+    std::fs::write(d.join("cfg.toml"), tiny()).unwrap();
     d
 }
 

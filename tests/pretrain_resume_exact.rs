@@ -7,6 +7,7 @@
 //! format) must differ, which shows the comparison can fail; eval still
 //! reads such a checkpoint.
 
+mod run_common;
 use anyhow::{bail, Result};
 use morphadapt::device::DeviceArg;
 use morphadapt::exp::checkpoint::Checkpoint;
@@ -18,6 +19,7 @@ use morphadapt::rl::physics_env::PhysicsFactory;
 use morphadapt::rl::state_io::{BLOB_ENV_STATE, BLOB_PENDING_OBS};
 use morphadapt::rl::toy_env::ToyFactory;
 use morphadapt::sim::physics_params::PhysicsParams;
+use run_common::Tiny;
 use std::path::{Path, PathBuf};
 
 /// An env that fails its step number `crash_at` (counted from 0) as a
@@ -195,33 +197,27 @@ fn crash_and_resume<F: EnvFactory>(d: &Path, factory: &F, steps_per_iter: usize)
     assert_ne!(c[2..], a[2..], "a resume without env state cannot match");
 }
 
-const PHYSICS_CFG: &str = r#"
-seed = 5
-[env]
-task = "flat"
-num_robots = 2
-[model]
-d_model = 8
-layers = 1
-heads = 2
-ff = 16
-[ppo]
-num_envs = 3
-timesteps = 16
-total_env_steps = 192
-epochs = 2
-minibatch = 24
-lr = 1e-3
-[run]
-checkpoint_every = 1
-"#;
+/// The tiny run this file's tests train.
+fn tiny() -> String {
+    Tiny {
+        seed: 5,
+        num_robots: Some(2),
+        num_envs: 3,
+        timesteps: 16,
+        total_env_steps: 192,
+        epochs: 2,
+        minibatch: 24,
+        checkpoint_every: Some(1),
+    }
+    .toml()
+}
 
 #[test]
 fn physics_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
     let d = std::env::temp_dir().join(format!("morphadapt-ptexact-phys-{}", std::process::id()));
     std::fs::remove_dir_all(&d).ok();
     morphadapt::sim::generate::write_random(2, 11, &d.join("robots")).unwrap();
-    std::fs::write(d.join("cfg.toml"), PHYSICS_CFG).unwrap();
+    std::fs::write(d.join("cfg.toml"), tiny()).unwrap();
     crash_and_resume(&d, &PhysicsFactory, 16);
 
     // eval reads a checkpoint without env state (the previous format)

@@ -2,32 +2,29 @@
 //! rows and checkpoints, resume without duplicated rows, determinism, eval's
 //! JSON, and config errors.
 
+mod run_common;
 use morphadapt::device::DeviceArg;
 use morphadapt::exp::eval::{eval, EvalOptions};
 use morphadapt::exp::metrics::read_rows;
 use morphadapt::exp::pretrain::{pretrain, PretrainOptions, RunLayout};
 use morphadapt::rl::toy_env::ToyFactory;
+use run_common::Tiny;
 use std::path::{Path, PathBuf};
 
-const CFG: &str = r#"
-seed = 3
-[env]
-task = "flat"
-[model]
-d_model = 8
-layers = 1
-heads = 2
-ff = 16
-[ppo]
-num_envs = 4
-timesteps = 16
-total_env_steps = 128
-epochs = 2
-minibatch = 32
-lr = 1e-3
-[run]
-checkpoint_every = 1
-"#;
+/// The tiny run this file's tests train.
+fn tiny() -> String {
+    Tiny {
+        seed: 3,
+        num_robots: None,
+        num_envs: 4,
+        timesteps: 16,
+        total_env_steps: 128,
+        epochs: 2,
+        minibatch: 32,
+        checkpoint_every: Some(1),
+    }
+    .toml()
+}
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("morphadapt-{name}-{}", std::process::id()));
@@ -37,7 +34,7 @@ fn scratch(name: &str) -> PathBuf {
         // the toy factory only counts robot files
         std::fs::write(d.join("robots").join(format!("r{i}.xml")), "<mujoco/>").unwrap();
     }
-    std::fs::write(d.join("cfg.toml"), CFG).unwrap();
+    std::fs::write(d.join("cfg.toml"), tiny()).unwrap();
     d
 }
 
@@ -178,7 +175,7 @@ fn unknown_config_key_is_an_error_naming_key_and_file() {
     let d = scratch("pt-badkey");
     std::fs::write(
         d.join("cfg.toml"),
-        CFG.replace("epochs = 2", "epochs = 2\nepoch_count = 4"),
+        tiny().replace("epochs = 2", "epochs = 2\nepoch_count = 4"),
     )
     .unwrap();
     let e = format!("{:#}", pretrain(&opts(&d, "run"), &TOY).unwrap_err());

@@ -2,29 +2,15 @@
 //! The terminal is a pseudo-terminal from util-linux's `script` (Debian's
 //! essential bsdutils), which records what the command draws.
 
-use std::path::{Path, PathBuf};
+mod run_common;
+use run_common::{s, Tiny};
+use std::path::PathBuf;
 use std::process::Command;
 
-const CFG: &str = r#"
-seed = 3
-[env]
-task = "flat"
-num_robots = 2
-[model]
-d_model = 8
-layers = 1
-heads = 2
-ff = 16
-[ppo]
-num_envs = 2
-timesteps = 24
-total_env_steps = 96
-epochs = 1
-minibatch = 24
-lr = 1e-3
-[run]
-checkpoint_every = 1
-"#;
+/// The tiny run this file's tests train.
+fn tiny() -> String {
+    Tiny::new(3).toml()
+}
 
 fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_morphadapt")
@@ -36,7 +22,7 @@ fn fixture() -> (PathBuf, PathBuf) {
     std::fs::remove_dir_all(&d).ok();
     morphadapt::sim::generate::write_random(2, 11, &d.join("robots")).unwrap();
     let cfg = d.join("cfg.toml");
-    std::fs::write(&cfg, CFG).unwrap();
+    std::fs::write(&cfg, tiny()).unwrap();
     let run = d.join("run");
     let o = Command::new(bin())
         .args(["pretrain", "--config", s(&cfg), "--robots"])
@@ -46,10 +32,6 @@ fn fixture() -> (PathBuf, PathBuf) {
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     (d, run)
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 /// What `args` writes to a terminal (stdout and stderr together).

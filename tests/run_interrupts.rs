@@ -8,10 +8,12 @@
 //! `--resume`. Tiny finetunes (a d-16 base, 2 envs × 32 steps per
 //! iteration) and the quick config for the 10 s limit.
 
+mod run_common;
 use morphadapt::exp::checkpoint::Checkpoint;
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
 use morphadapt::reference::CpuBackend;
 use morphadapt::sim::generate;
+use run_common::{s, Tiny};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::OnceLock;
@@ -42,10 +44,6 @@ fn root() -> &'static Path {
         std::fs::create_dir_all(&d).unwrap();
         d
     })
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
 }
 
 fn bin() -> Command {
@@ -478,14 +476,17 @@ fn tiny_pretrain(out: &Path) -> Command {
         let robots = root().join("pretrain-robots");
         generate::write_random(2, 11, &robots).unwrap();
         let cfg = root().join("pretrain.toml");
-        std::fs::write(
-            &cfg,
-            "seed = 5\n[env]\ntask = \"flat\"\nnum_robots = 2\n[model]\nd_model = 8\n\
-             layers = 1\nheads = 2\nff = 16\n[ppo]\nnum_envs = 3\ntimesteps = 16\n\
-             total_env_steps = 960\nepochs = 2\nminibatch = 24\nlr = 1e-3\n[run]\n\
-             checkpoint_every = 5\n",
-        )
-        .unwrap();
+        let tiny = Tiny {
+            seed: 5,
+            num_robots: Some(2),
+            num_envs: 3,
+            timesteps: 16,
+            total_env_steps: 960,
+            epochs: 2,
+            minibatch: 24,
+            checkpoint_every: Some(5),
+        };
+        std::fs::write(&cfg, tiny.toml()).unwrap();
         (robots, cfg)
     });
     let mut c = bin();

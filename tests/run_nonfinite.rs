@@ -7,9 +7,11 @@
 //! and the checkpoint after it is refused, naming the tensor, with nothing
 //! of it written (no checkpoint, no adapter).
 
+mod run_common;
 use morphadapt::exp::checkpoint::Checkpoint;
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
 use morphadapt::reference::CpuBackend;
+use run_common::{s, Tiny};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -23,23 +25,22 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 /// One Adam step per iteration (one epoch, the minibatch is the rollout),
 /// a checkpoint after every iteration, six iterations.
 fn config(dir: &Path, lr: &str) -> PathBuf {
     let p = dir.join("cfg.toml");
-    std::fs::write(
-        &p,
-        format!(
-            "seed = 3\n[env]\ntask = \"flat\"\n[model]\nd_model = 8\nlayers = 1\nheads = 2\n\
-             ff = 16\n[ppo]\nnum_envs = 2\ntimesteps = 16\ntotal_env_steps = 192\nepochs = 1\n\
-             minibatch = 32\nlr = {lr}\n[run]\ncheckpoint_every = 1\n"
-        ),
-    )
-    .unwrap();
+    let tiny = Tiny {
+        seed: 3,
+        num_robots: None,
+        num_envs: 2,
+        timesteps: 16,
+        total_env_steps: 192,
+        epochs: 1,
+        minibatch: 32,
+        checkpoint_every: Some(1),
+    };
+    let text = tiny.toml().replace("lr = 1e-3", &format!("lr = {lr}"));
+    std::fs::write(&p, text).unwrap();
     p
 }
 
