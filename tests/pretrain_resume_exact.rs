@@ -275,3 +275,25 @@ fn toy_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
     crash_and_resume(&d, &ToyFactory { episode_steps: 7 }, 12);
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn a_run_resumed_inside_its_critic_warmup_matches_the_uninterrupted_run() {
+    // the checkpoint it resumes from (iteration 2 of 4) has no Adam moments
+    // for the actor yet, which joins at iteration 4
+    let d = std::env::temp_dir().join(format!("morphadapt-ptexact-warm-{}", std::process::id()));
+    std::fs::remove_dir_all(&d).ok();
+    std::fs::create_dir_all(d.join("robots")).unwrap();
+    for i in 0..3 {
+        std::fs::write(d.join("robots").join(format!("r{i}.xml")), "<mujoco/>").unwrap();
+    }
+    let cfg = TOY_CFG.replace("lr = 1e-3", "lr = 1e-3\ncritic_warmup_iters = 3");
+    std::fs::write(d.join("cfg.toml"), cfg).unwrap();
+    crash_and_resume(&d, &ToyFactory { episode_steps: 7 }, 12);
+    let ck = Checkpoint::load(&RunLayout::new(&d.join("b")).iter(2)).unwrap();
+    assert!(ck.tensors.keys().any(|k| k.starts_with("adam.m.v_net.")));
+    assert!(
+        !ck.tensors.keys().any(|k| k.starts_with("adam.m.mu_net.")),
+        "the actor stepped in the warm-up"
+    );
+    std::fs::remove_dir_all(&d).ok();
+}

@@ -107,9 +107,10 @@ pub struct PpoConfig {
     #[serde(default = "d_uniform_iters")]
     pub uniform_sampling_iters: usize,
     /// First iterations whose update trains the critic alone (the actor's
-    /// trainable tensors take no step). Finetuning: a base's critic has never
-    /// seen the new robot, and the actor's first steps along its advantages
-    /// move the policy off the base before the values are right. Default 0.
+    /// trainable tensors take no step); the lr warm-up starts again when the
+    /// actor joins. For finetuning, where a base's critic has never seen the
+    /// robot; on the demo robot it did not stop the methods' early drop
+    /// (docs/results/demo/README.md). Default 0.
     #[serde(default, skip_serializing_if = "is_zero_usize")]
     pub critic_warmup_iters: usize,
 }
