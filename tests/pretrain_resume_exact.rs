@@ -242,35 +242,36 @@ fn physics_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
     std::fs::remove_dir_all(&d).ok();
 }
 
-const TOY_CFG: &str = r#"
-seed = 8
-[env]
-task = "flat"
-[model]
-d_model = 8
-layers = 1
-heads = 2
-ff = 16
-[ppo]
-num_envs = 4
-timesteps = 12
-total_env_steps = 192
-epochs = 2
-minibatch = 16
-lr = 1e-3
-[run]
-checkpoint_every = 1
-"#;
+/// The toy run (three robots, episodes of 7 steps).
+fn toy_cfg() -> String {
+    Tiny {
+        seed: 8,
+        num_robots: None,
+        num_envs: 4,
+        timesteps: 12,
+        total_env_steps: 192,
+        epochs: 2,
+        minibatch: 16,
+        checkpoint_every: Some(1),
+    }
+    .toml()
+}
 
-#[test]
-fn toy_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
-    let d = std::env::temp_dir().join(format!("morphadapt-ptexact-toy-{}", std::process::id()));
+/// A scratch directory with three toy robots and `cfg` as cfg.toml.
+fn toy_dir(name: &str, cfg: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("morphadapt-ptexact-{name}-{}", std::process::id()));
     std::fs::remove_dir_all(&d).ok();
     std::fs::create_dir_all(d.join("robots")).unwrap();
     for i in 0..3 {
         std::fs::write(d.join("robots").join(format!("r{i}.xml")), "<mujoco/>").unwrap();
     }
-    std::fs::write(d.join("cfg.toml"), TOY_CFG).unwrap();
+    std::fs::write(d.join("cfg.toml"), cfg).unwrap();
+    d
+}
+
+#[test]
+fn toy_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
+    let d = toy_dir("toy", &toy_cfg());
     // episodes of 7 steps end inside every iteration and across its end
     crash_and_resume(&d, &ToyFactory { episode_steps: 7 }, 12);
     std::fs::remove_dir_all(&d).ok();
@@ -280,14 +281,8 @@ fn toy_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
 fn a_run_resumed_inside_its_critic_warmup_matches_the_uninterrupted_run() {
     // the checkpoint it resumes from (iteration 2 of 4) has no Adam moments
     // for the actor yet, which joins at iteration 4
-    let d = std::env::temp_dir().join(format!("morphadapt-ptexact-warm-{}", std::process::id()));
-    std::fs::remove_dir_all(&d).ok();
-    std::fs::create_dir_all(d.join("robots")).unwrap();
-    for i in 0..3 {
-        std::fs::write(d.join("robots").join(format!("r{i}.xml")), "<mujoco/>").unwrap();
-    }
-    let cfg = TOY_CFG.replace("lr = 1e-3", "lr = 1e-3\ncritic_warmup_iters = 3");
-    std::fs::write(d.join("cfg.toml"), cfg).unwrap();
+    let cfg = toy_cfg().replace("lr = 1e-3", "lr = 1e-3\ncritic_warmup_iters = 3");
+    let d = toy_dir("warm", &cfg);
     crash_and_resume(&d, &ToyFactory { episode_steps: 7 }, 12);
     let ck = Checkpoint::load(&RunLayout::new(&d.join("b")).iter(2)).unwrap();
     assert!(ck.tensors.keys().any(|k| k.starts_with("adam.m.v_net.")));
