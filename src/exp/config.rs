@@ -111,16 +111,13 @@ pub struct PpoConfig {
     /// actor joins. For finetuning, where a base's critic has never seen the
     /// robot; on the demo robot it did not stop the methods' early drop
     /// (docs/results/demo/README.md). Default 0.
-    #[serde(default, skip_serializing_if = "is_zero_usize")]
+    #[serde(default, skip_serializing_if = "is_zero")]
     pub critic_warmup_iters: usize,
 }
 
-fn is_zero_usize(v: &usize) -> bool {
-    *v == 0
-}
-
-fn is_zero(v: &f64) -> bool {
-    *v == 0.0
+/// Whether an optional key holds its default (0), which is then not written.
+fn is_zero<T: Default + PartialEq>(v: &T) -> bool {
+    *v == T::default()
 }
 fn d_adam_eps() -> f64 {
     1e-5

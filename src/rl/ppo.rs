@@ -371,14 +371,13 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
         if critic_only {
             self.policy.freeze_actor(false)?;
         }
-        let update = update?;
         let Update {
             sum,
             evaluated,
             updates,
             grad_norm_sum,
             nonfinite,
-        } = update;
+        } = update?;
 
         log::info!(
             "iteration {}: rollout {:.2} s, update {:.2} s ({} Adam steps)",
