@@ -7,7 +7,8 @@ Per file (one robot and seed): each method's return, and whether
 - every finetuned method is at least 20 % above Zero Shot (return >=
   zs + 0.2 |zs|, so that a negative zero-shot return has a target too);
 - e2e is the best, or within one std (of the best) of the best.
-Prints a markdown table and how often each target holds. `--walls` maps a
+These are the rules of src/exp/demo_targets.rs, which each demo prints
+under its table. Prints a markdown table and how often each target holds. `--walls` maps a
 file's name to the demo's wall time in seconds (the JSON holds each run's,
 not the whole demo's, which runs 2 at a time).
 """

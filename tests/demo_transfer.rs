@@ -1,8 +1,8 @@
 //! `morphadapt demo` (the transfer): a base and a robot it has not seen,
 //! zero-shot then four finetune methods with one step budget, as a
-//! one-seed sweep with its report; `--json`'s fields; a second call picks
-//! the finished demo up without re-running it; a directory that is not a
-//! demo is refused.
+//! one-seed sweep with its report; `--json`'s fields and targets; a second
+//! call picks the finished demo up without re-running it; a directory that
+//! is not a demo is refused.
 
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
 use morphadapt::reference::CpuBackend;
@@ -118,6 +118,34 @@ fn transfer_demo_runs_each_method_and_reports() {
     for row in &rows[1..] {
         assert!(row["wall_s"].as_f64().unwrap() > 0.0, "{row}");
     }
+    // the targets, recomputed from the rows: 20 % above Zero Shot (either
+    // sign), e2e within the best row's std of the best, the demo's own wall
+    let ret = |i: usize| rows[i]["return_mean"].as_f64().unwrap();
+    let t = &j["targets"];
+    let floor = ret(0) + 0.2 * ret(0).abs();
+    assert!((t["floor"].as_f64().unwrap() - floor).abs() < 1e-9, "{t}");
+    let below: Vec<&str> = (1..5)
+        .filter(|&i| ret(i) < floor)
+        .map(|i| methods[i])
+        .collect();
+    let named: Vec<&str> = t["below_floor"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|m| m.as_str().unwrap())
+        .collect();
+    assert_eq!(named, below);
+    let best = (0..5).max_by(|&a, &b| ret(a).total_cmp(&ret(b))).unwrap();
+    let best_std = rows[best]["return_std"].as_f64().unwrap();
+    assert_eq!(
+        t["e2e_best"].as_bool().unwrap(),
+        ret(4) >= ret(best) - best_std
+    );
+    let wall = j["wall_s"].as_f64().unwrap();
+    let run_walls: f64 = rows.iter().map(|r| r["wall_s"].as_f64().unwrap()).sum();
+    // two runs at a time: the demo takes at least half the runs' time
+    assert!(wall >= run_walls / 2.0, "demo {wall} s, runs {run_walls} s");
+    assert_eq!(t["within_wall"].as_bool().unwrap(), wall <= 900.0);
     assert!(out.join("report/report.html").is_file());
     assert!(out.join("plan.jsonl").is_file());
     // a second call finds every run finished: the same rows, nothing re-run
@@ -130,6 +158,27 @@ fn transfer_demo_runs_each_method_and_reports() {
     let j2: Value = serde_json::from_slice(&again.stdout).unwrap();
     assert_eq!(j2["rows"], j["rows"]);
     assert!(String::from_utf8_lossy(&again.stderr).contains("0 to run"));
+    // it did not time the runs it picked up
+    assert!(j2["wall_s"].is_null() && j2["targets"]["within_wall"].is_null());
+    assert_eq!(j2["targets"]["below_floor"], j["targets"]["below_floor"]);
+    // without --json: the table with each method's gain, then the targets
+    let table = demo(&args[..args.len() - 1]);
+    let text = String::from_utf8_lossy(&table.stdout);
+    assert!(table.status.success(), "{text}");
+    assert!(
+        text.contains("vs Zero Shot") && text.contains("targets:"),
+        "{text}"
+    );
+    let gain = format!("{:+.1}", ret(4) - ret(0));
+    let e2e_line = text
+        .lines()
+        .find(|l| l.starts_with("Full Model (e2e)"))
+        .unwrap();
+    assert!(e2e_line.contains(&gain), "{gain} not in {e2e_line}");
+    assert!(
+        text.contains("not known (this call picked up an earlier demo)"),
+        "{text}"
+    );
 }
 
 #[test]

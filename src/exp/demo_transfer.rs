@@ -7,6 +7,7 @@
 //! report), so they resume and report like any sweep.
 
 use super::demo::viable_robots;
+use super::demo_targets::{Targets, ZERO_SHOT};
 use super::metrics::read_rows;
 use crate::model::actor_critic::infer_config;
 use crate::sweep::plan::{write_plan, Plan};
@@ -53,6 +54,11 @@ pub struct TransferResult {
     pub robot: PathBuf,
     pub base: PathBuf,
     pub rows: Vec<Row>,
+    /// This call's wall time, robot search to report; none when it picked
+    /// up an earlier call's demo (whose time it does not know).
+    pub wall_s: Option<f64>,
+    /// The demo's targets, checked on `rows` and `wall_s`.
+    pub targets: Targets,
     /// Where the runs and report.html are.
     #[serde(skip)]
     pub dir: PathBuf,
@@ -136,9 +142,11 @@ pub fn transfer(o: &TransferOptions) -> Result<TransferResult> {
         .with_context(|| format!("base {}: not found", base.display()))?;
     let ck = super::checkpoint::Checkpoint::load(&base)?;
     let mc = infer_config(&ck).with_context(|| format!("base {}", base.display()))?;
+    let started = std::time::Instant::now();
     let dir = o.out.clone().unwrap_or_else(new_dir_name);
     let spec_path = dir.join("demo.toml");
-    if dir.join("plan.jsonl").is_file() {
+    let picked_up = dir.join("plan.jsonl").is_file();
+    if picked_up {
         eprintln!("demo: picking up the demo in {}", dir.display());
     } else {
         if dir.exists() && std::fs::read_dir(&dir).map_or(true, |mut d| d.next().is_some()) {
@@ -226,32 +234,61 @@ pub fn transfer(o: &TransferOptions) -> Result<TransferResult> {
             wall_s,
         });
     }
+    let wall_s = (!picked_up).then(|| started.elapsed().as_secs_f64());
+    let targets = Targets::check(&rows, wall_s);
     Ok(TransferResult {
         robot,
         base,
         rows,
+        wall_s,
+        targets,
         dir,
     })
 }
 
 impl TransferResult {
     /// The demo's table: method, trainable params, trainable %, return
-    /// (mean ± std over the evaluation episodes), wall time.
+    /// (mean ± std over the evaluation episodes), its gain over Zero Shot
+    /// (✗: under the 20 % target), wall time; then the targets.
     pub fn table(&self) -> String {
         let mut s = format!(
-            "{:<22} {:>16} {:>11} {:>20} {:>8}\n",
-            "method", "trainable params", "trainable %", "return (mean ± std)", "wall s"
+            "{:<22} {:>16} {:>11} {:>20} {:>13} {:>8}\n",
+            "method",
+            "trainable params",
+            "trainable %",
+            "return (mean ± std)",
+            "vs Zero Shot",
+            "wall s"
         );
+        let zs = self
+            .rows
+            .iter()
+            .find(|r| r.method == ZERO_SHOT)
+            .map(|r| r.return_mean);
         for r in &self.rows {
+            let gain = match zs {
+                Some(z) if r.method != ZERO_SHOT => {
+                    let miss = self.targets.below_floor.contains(&r.method);
+                    format!(
+                        "{:+.1}{}",
+                        r.return_mean - z,
+                        if miss { " ✗" } else { "  " }
+                    )
+                }
+                _ => "–  ".to_string(),
+            };
             s.push_str(&format!(
-                "{:<22} {:>16} {:>11.4} {:>20} {:>8.0}\n",
+                "{:<22} {:>16} {:>11.4} {:>20} {:>13} {:>8.0}\n",
                 r.method,
                 crate::peft::counts::thousands(r.trainable_params as usize),
                 100.0 * r.trainable_ratio,
                 format!("{:.1} ± {:.1}", r.return_mean, r.return_std),
+                gain,
                 r.wall_s
             ));
         }
+        s.push('\n');
+        s.push_str(&self.targets.summary(&self.rows, self.wall_s));
         s
     }
 }

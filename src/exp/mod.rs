@@ -9,6 +9,7 @@ pub mod checkpoint_header;
 pub mod cli;
 pub mod config;
 pub mod demo;
+pub mod demo_targets;
 pub mod demo_transfer;
 pub mod eval;
 pub mod finetune;
