@@ -213,4 +213,17 @@ fn demo_refuses_a_directory_that_is_not_a_demo() {
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains(r.file_name().unwrap().to_str().unwrap()));
     assert!(!d.join("new").exists());
+    // a robot that does not exist: exit 1 naming it, no directory made
+    let missing = d.join("no-such-robot.xml");
+    let o = demo(&[
+        "--base",
+        b.to_str().unwrap(),
+        "--robot",
+        missing.to_str().unwrap(),
+        "--out",
+        d.join("new").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-robot.xml"));
+    assert!(!d.join("new").exists());
 }

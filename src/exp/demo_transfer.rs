@@ -155,11 +155,19 @@ pub fn transfer(o: &TransferOptions) -> Result<TransferResult> {
                 dir.display()
             );
         }
-        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
-        let robot = match &o.robot {
+        // a given robot must load before anything is written
+        let given = match &o.robot {
             Some(r) => {
-                std::path::absolute(r).with_context(|| format!("resolving {}", r.display()))?
+                let p =
+                    std::path::absolute(r).with_context(|| format!("resolving {}", r.display()))?;
+                crate::sim::vec_env::Robot::load(&p)?;
+                Some(p)
             }
+            None => None,
+        };
+        std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+        let robot = match given {
+            Some(p) => p,
             None => {
                 let (files, tried) = viable_robots(1, &dir)?;
                 eprintln!(
@@ -168,8 +176,6 @@ pub fn transfer(o: &TransferOptions) -> Result<TransferResult> {
                 std::path::absolute(&files[0])?
             }
         };
-        // the robot must load before any run starts
-        crate::sim::vec_env::Robot::load(&robot)?;
         let cfg = dir.join("finetune.toml");
         write_atomic(&cfg, DEMO_FINETUNE.as_bytes())?;
         let spec = format!(
