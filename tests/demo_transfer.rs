@@ -186,44 +186,34 @@ fn demo_refuses_a_directory_that_is_not_a_demo() {
     let d = scratch("refuse");
     let b = base(&d);
     let r = robot(&d);
+    // each refusal exits 1 and names what it refused; returns stderr
+    let refused = |base: &Path, robot: &Path, out: &Path| {
+        let o = demo(&[
+            "--base",
+            base.to_str().unwrap(),
+            "--robot",
+            robot.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(1));
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
     let out = d.join("busy");
     std::fs::create_dir_all(&out).unwrap();
     std::fs::write(out.join("notes.txt"), "mine").unwrap();
-    let o = demo(&[
-        "--base",
-        b.to_str().unwrap(),
-        "--robot",
-        r.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&o.stderr);
+    let err = refused(&b, &r, &out);
     assert!(err.contains("busy") && err.contains("--out"), "{err}");
     assert_eq!(std::fs::read_dir(&out).unwrap().count(), 1);
-    // a base that is not a checkpoint: exit 1 naming it, no directory made
-    let o = demo(&[
-        "--base",
-        r.to_str().unwrap(),
-        "--robot",
-        r.to_str().unwrap(),
-        "--out",
-        d.join("new").to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains(r.file_name().unwrap().to_str().unwrap()));
+    // a base that is not a checkpoint: no directory made
+    let err = refused(&r, &r, &d.join("new"));
+    assert!(
+        err.contains(r.file_name().unwrap().to_str().unwrap()),
+        "{err}"
+    );
     assert!(!d.join("new").exists());
-    // a robot that does not exist: exit 1 naming it, no directory made
-    let missing = d.join("no-such-robot.xml");
-    let o = demo(&[
-        "--base",
-        b.to_str().unwrap(),
-        "--robot",
-        missing.to_str().unwrap(),
-        "--out",
-        d.join("new").to_str().unwrap(),
-    ]);
-    assert_eq!(o.status.code(), Some(1));
-    assert!(String::from_utf8_lossy(&o.stderr).contains("no-such-robot.xml"));
+    // a robot that does not exist: no directory made
+    let err = refused(&b, &d.join("no-such-robot.xml"), &d.join("new"));
+    assert!(err.contains("no-such-robot.xml"), "{err}");
     assert!(!d.join("new").exists());
 }
