@@ -1,7 +1,8 @@
 //! `morphadapt finetune` end to end on tiny budgets: the run directory
 //! (peft.json, adapters, checkpoints, eval.json), the frozen base bits,
 //! `--resume` after a crash reproducing the uninterrupted run, a terrain
-//! task, zero-shot, and refusals.
+//! task, zero-shot, refusals, and pretraining from a base (prefix tokens,
+//! or the whole base continued).
 
 use morphadapt::exp::checkpoint::Checkpoint;
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
@@ -592,5 +593,120 @@ fn prefix_tokens_pretrained_over_robots_start_a_finetune() {
         err.contains("--prefix-init") && err.contains("[2, 16]"),
         "{err}"
     );
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
+fn a_base_continues_over_robots_end_to_end() {
+    let d = scratch("continue");
+    let base = base(&d, Task::Flat, 8);
+    generate::write_all(
+        &[47, 161]
+            .iter()
+            .map(|&i| generate::random_robot(i, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap())
+            .collect::<Vec<_>>(),
+        &d.join("robots"),
+    )
+    .unwrap();
+    let cfg = config(&d, "flat");
+    let args = |method: &'static str, out: &Path| -> Vec<String> {
+        [
+            "pretrain",
+            "--base",
+            s(&base),
+            "--method",
+            method,
+            "--robots",
+            s(&d.join("robots")),
+            "--config",
+            s(&cfg),
+            "--out",
+            s(out),
+            "--device",
+            "cpu",
+            "--iterations",
+            "2",
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect()
+    };
+    let run = d.join("e2e");
+    let a = args("e2e", &run);
+    ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let p = json(&run.join("peft.json"));
+    assert_eq!(p["method"], "e2e");
+    // everything trains but the fixed action std (24 slots)
+    assert_eq!(
+        p["trainable_params"].as_u64().unwrap(),
+        p["base_params"].as_u64().unwrap() - 24
+    );
+    assert!(!run.join("adapter").exists(), "e2e writes no adapter");
+    assert_eq!(json(&run.join("robots.json")).as_array().unwrap().len(), 2);
+    let bck = Checkpoint::load(&base).unwrap();
+    let fck = Checkpoint::load(&run.join("checkpoints/final.safetensors")).unwrap();
+    for k in [
+        "mu_net.limb_embed.weight",
+        "mu_net.transformer_encoder.layers.1.linear1.weight",
+        "mu_net.decoder.0.weight",
+        "v_net.limb_embed.weight",
+        "v_net.decoder.0.weight",
+    ] {
+        assert_ne!(
+            fck.get(k).unwrap(),
+            bck.get(k).unwrap(),
+            "{k} did not train"
+        );
+    }
+    assert_eq!(fck.get("log_std").unwrap(), bck.get("log_std").unwrap());
+    // the continued base is a base: it evaluates, and a finetune starts from it
+    let continued = run.join("checkpoints/final.safetensors");
+    ok(&[
+        "eval",
+        "--checkpoint",
+        s(&run),
+        "--episodes",
+        "1",
+        "--device",
+        "cpu",
+    ]);
+    let ft = d.join("ft");
+    ok(&[
+        "finetune",
+        "--base",
+        s(&continued),
+        "--robot",
+        s(&robot(&d)),
+        "--config",
+        s(&cfg),
+        "--method",
+        "decoder",
+        "--out",
+        s(&ft),
+        "--device",
+        "cpu",
+        "--eval-episodes",
+        "1",
+        "--steps",
+        "64",
+    ]);
+    let init = Checkpoint::load(&ft.join("checkpoints/init.safetensors")).unwrap();
+    assert_eq!(
+        init.get("mu_net.limb_embed.weight").unwrap(),
+        fck.get("mu_net.limb_embed.weight").unwrap()
+    );
+    // scratch and zero-shot have nothing of the base to train: refused, nothing written
+    for (method, says) in [
+        ("scratch", "without --base"),
+        ("zero-shot", "eval --checkpoint"),
+    ] {
+        let out = d.join(method);
+        let a = args(method, &out);
+        let o = morphadapt(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains(method) && err.contains(says), "{err}");
+        assert!(!out.exists());
+    }
     std::fs::remove_dir_all(&d).ok();
 }

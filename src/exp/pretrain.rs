@@ -1,6 +1,7 @@
-//! `morphadapt pretrain`: PPO over many robots from a fresh model (or, with
-//! `--base` and a method, the method's tensors over a frozen base: the
-//! paper's pretrained prefixes), on the run loop of `run_loop`.
+//! `morphadapt pretrain`: PPO over many robots from a fresh model, or, with
+//! `--base` and a method, from a base: the method's tensors over it frozen
+//! (the paper's pretrained prefixes) or, with e2e, all of it. On the run
+//! loop of `run_loop`.
 
 use super::config::Config;
 pub use super::run_loop::{
@@ -10,6 +11,7 @@ pub use super::run_loop::{
 use super::run_loop::{refuse_existing, resume_plan};
 use crate::device::{Backend, DeviceArg};
 use crate::model::{ActorCritic, Task};
+use crate::peft::Method;
 use crate::rl::ppo::PpoState;
 use anyhow::{bail, Context, Result};
 use std::path::{Path, PathBuf};
@@ -191,13 +193,16 @@ pub fn pretrain<F: EnvFactory>(o: &PretrainOptions, factory: &F) -> Result<Pretr
             super::finetune::adopt_base(&mut p.cfg, &mc);
             p.cfg.validate()?;
             let spec = options.resolve(*method, mc.layers)?;
-            if !spec.method.has_adapter() {
-                bail!(
-                    "pretrain --base --method {}: pretraining from a base trains a method's own \
-                     tensors (prefix, lora, adapter, …); for {} use finetune or pretrain without --base",
-                    spec.method.name(),
-                    spec.method.name()
-                );
+            // e2e continues the base; scratch and zero-shot have nothing of it to train
+            match spec.method {
+                Method::Scratch => bail!(
+                    "pretrain --base --method scratch: a fresh model is pretrain without --base"
+                ),
+                Method::ZeroShot => bail!(
+                    "pretrain --base --method zero-shot trains nothing: evaluate the base with \
+                     `eval --checkpoint`"
+                ),
+                _ => {}
             }
             BaseStart::new(base, spec, p.cfg.seed)?
         }

@@ -35,9 +35,11 @@ pub struct PretrainArgs {
     /// Continue the run in --out from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// Train only a method's tensors over this frozen base (the paper's
-    /// second stage: prefix tokens pretrained over the training robots;
-    /// `finetune --prefix-init RUN/adapter/final` then starts from them).
+    /// Start from this base: train only a method's tensors over it, frozen
+    /// (the paper's second stage: prefix tokens pretrained over the
+    /// training robots; `finetune --prefix-init RUN/adapter/final` then
+    /// starts from them), or, with `--method e2e`, all of it (a base
+    /// continued over other robots).
     #[arg(long, requires = "method")]
     pub base: Option<PathBuf>,
     #[arg(long, value_enum, requires = "base")]
