@@ -47,6 +47,18 @@ fn robot(dir: &Path) -> PathBuf {
         .remove(0)
 }
 
+/// Two generated robots that stand (the demo's picks 47 and 161), in DIR/robots.
+fn robots(dir: &Path) -> Vec<PathBuf> {
+    generate::write_all(
+        &[47, 161]
+            .iter()
+            .map(|&i| generate::random_robot(i, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap())
+            .collect::<Vec<_>>(),
+        &dir.join("robots"),
+    )
+    .unwrap()
+}
+
 /// Two iterations of 2 envs × 32 steps.
 fn config(dir: &Path, task: &str) -> PathBuf {
     let p = dir.join(format!("ft-{task}.toml"));
@@ -494,14 +506,7 @@ fn bad_method_options_and_models_are_refused() {
 fn prefix_tokens_pretrained_over_robots_start_a_finetune() {
     let d = scratch("preprefix");
     let base = base(&d, Task::Flat, 6);
-    let robots = generate::write_all(
-        &[47, 161]
-            .iter()
-            .map(|&i| generate::random_robot(i, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap())
-            .collect::<Vec<_>>(),
-        &d.join("robots"),
-    )
-    .unwrap();
+    let robots = robots(&d);
     let cfg = config(&d, "flat");
     let pre = d.join("pre");
     ok(&[
@@ -600,17 +605,10 @@ fn prefix_tokens_pretrained_over_robots_start_a_finetune() {
 fn a_base_continues_over_robots_end_to_end() {
     let d = scratch("continue");
     let base = base(&d, Task::Flat, 8);
-    generate::write_all(
-        &[47, 161]
-            .iter()
-            .map(|&i| generate::random_robot(i, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap())
-            .collect::<Vec<_>>(),
-        &d.join("robots"),
-    )
-    .unwrap();
+    robots(&d);
     let cfg = config(&d, "flat");
-    let args = |method: &'static str, out: &Path| -> Vec<String> {
-        [
+    let pretrain = |method: &str, out: &Path| {
+        morphadapt(&[
             "pretrain",
             "--base",
             s(&base),
@@ -626,14 +624,11 @@ fn a_base_continues_over_robots_end_to_end() {
             "cpu",
             "--iterations",
             "2",
-        ]
-        .iter()
-        .map(|a| a.to_string())
-        .collect()
+        ])
     };
     let run = d.join("e2e");
-    let a = args("e2e", &run);
-    ok(&a.iter().map(String::as_str).collect::<Vec<_>>());
+    let o = pretrain("e2e", &run);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let p = json(&run.join("peft.json"));
     assert_eq!(p["method"], "e2e");
     // everything trains but the fixed action std (24 slots)
@@ -701,8 +696,7 @@ fn a_base_continues_over_robots_end_to_end() {
         ("zero-shot", "eval --checkpoint"),
     ] {
         let out = d.join(method);
-        let a = args(method, &out);
-        let o = morphadapt(&a.iter().map(String::as_str).collect::<Vec<_>>());
+        let o = pretrain(method, &out);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{err}");
         assert!(err.contains(method) && err.contains(says), "{err}");

@@ -7,7 +7,7 @@
 //! report), so they resume and report like any sweep.
 
 use super::demo::viable_robots;
-use super::demo_targets::{Targets, ZERO_SHOT};
+use super::demo_targets::{Targets, E2E, ZERO_SHOT};
 use super::metrics::read_rows;
 use crate::model::actor_critic::infer_config;
 use crate::sweep::plan::{write_plan, Plan};
@@ -88,7 +88,7 @@ fn methods(layers: usize) -> String {
     format!(
         r#"
 [[method]]
-name = "Zero Shot"
+name = "{ZERO_SHOT}"
 method = "zero-shot"
 
 [[method]]
@@ -113,7 +113,7 @@ prefix_layer = {last}
 prefix_init = "normal"
 
 [[method]]
-name = "Full Model (e2e)"
+name = "{E2E}"
 group = "Full Model"
 method = "e2e"
 "#
