@@ -8,9 +8,11 @@ Per file (one robot and seed): each method's return, and whether
   zs + 0.2 |zs|, so that a negative zero-shot return has a target too);
 - e2e is the best, or within one std (of the best) of the best.
 These are the rules of src/exp/demo_targets.rs, which each demo prints
-under its table. Prints a markdown table and how often each target holds. `--walls` maps a
-file's name to the demo's wall time in seconds (the JSON holds each run's,
-not the whole demo's, which runs 2 at a time).
+under its table. Prints a markdown table and how often each target holds.
+A demo's wall time is its JSON's `wall_s` (null when the call picked up an
+earlier demo), else what `--walls` gives for the file's name, in seconds
+(outputs from before `wall_s` hold only each run's wall, not the whole
+demo's, which runs 2 at a time).
 """
 import argparse
 import json
@@ -52,7 +54,9 @@ def main():
         checks = {r["method"]: above_zero_shot(r["return_mean"], zs)
                   for r in rows if r["method"] != "Zero Shot"}
         checks["e2e best"] = e2e_best(rows)
-        wall = walls.get(os.path.basename(path))
+        wall = d.get("wall_s")
+        if wall is None:
+            wall = walls.get(os.path.basename(path))
         if wall is not None:
             checks["<= 15 min"] = wall <= 900
         for k, v in checks.items():
@@ -60,9 +64,9 @@ def main():
         cells = [f"{r['return_mean']:.1f}" + ("" if r["method"] == "Zero Shot" or checks[r["method"]] else " ✗")
                  for r in rows]
         table.append([os.path.basename(path)] + cells
-                     + ([f"{wall / 60:.1f} min"] if wall is not None else [])
+                     + [f"{wall / 60:.1f} min" if wall is not None else "–"]
                      + ["yes" if all(checks.values()) else "no"])
-    head = ["demo"] + methods + (["wall"] if walls else []) + ["all targets"]
+    head = ["demo"] + methods + ["wall", "all targets"]
     print("| " + " | ".join(head) + " |")
     print("|" + " --- |" * len(head))
     for row in table:

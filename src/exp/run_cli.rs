@@ -98,7 +98,7 @@ pub struct DemoArgs {
     #[arg(long)]
     pub out: Option<PathBuf>,
     /// The base to adapt (default: the shipped flat base,
-    /// assets/bases/flat-mujoco-s1/base.safetensors).
+    /// assets/bases/flat-mujoco-s3/base.safetensors).
     #[arg(long, conflicts_with = "from_scratch")]
     pub base: Option<PathBuf>,
     /// The robot to adapt to (default: the first generated robot that
