@@ -24,7 +24,7 @@ pub const DEMO_FINETUNE: &str = include_str!("../../configs/finetune/demo.toml")
 /// The shipped base the demo adapts, relative to the repository root. Seed
 /// 3: on the default robot s1 only stands, and its prefix falls below Zero
 /// Shot under every setting tried, where s3's every method clears the
-/// targets (docs/results/demo/README.md, "The demo's base").
+/// targets (docs/results/demo/README.md, "Base s3, the demo's base").
 pub const SHIPPED_BASE: &str = "assets/bases/flat-mujoco-s3/base.safetensors";
 /// Env steps per finetune run (default): 400k, because on base s1 the decoder
 /// left the standing gait on the default robot only after ~350k.

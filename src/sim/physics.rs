@@ -753,9 +753,17 @@ impl Sim {
         }
     }
 
-    /// True when any robot body has a non-finite or absurd pose/velocity.
+    /// True when any robot body has a non-finite or absurd pose/velocity,
+    /// or what the observation reads of the joint state is non-finite: the
+    /// joint coordinates, the generalized velocities, and the body
+    /// velocities made from them (`body_velocities`). Why those too: the
+    /// rigid-body copies checked first lag the joint state by a substep, so
+    /// a step could pass them while the observation already held NaN
+    /// (measured: generalized velocities that were finite but so large that
+    /// the limbs' velocities overflowed stopped a 400k-step e2e finetune on
+    /// test robot 2 at iteration 162, on NaN advantages).
     pub fn is_unstable(&self, template: &RobotTemplate) -> bool {
-        template.body_handles.iter().any(|&h| {
+        let bodies = template.body_handles.iter().any(|&h| {
             let rb = &self.world.bodies[h];
             let t = rb.translation();
             let v = rb.linvel();
@@ -764,7 +772,28 @@ impl Sim {
                 || t.abs().max_element() > 1.0e4
                 || v.length() > 1.0e3
                 || w.length() > 1.0e4
-        })
+        });
+        bodies || !self.observed_joint_state_finite(template)
+    }
+
+    /// Whether the robot's joint coordinates, generalized velocities and
+    /// body velocities (as the observation reads them) are all finite.
+    fn observed_joint_state_finite(&self, template: &RobotTemplate) -> bool {
+        let mbs = &self.world.multibody_joints;
+        let Some(mb) = mbs
+            .rigid_body_link(template.torso())
+            .and_then(|id| mbs.get_multibody(id.multibody))
+        else {
+            return true;
+        };
+        let joints = mb.generalized_velocity().iter().all(|v| v.is_finite())
+            && (0..mb.num_links()).all(|i| {
+                mb.link(i)
+                    .is_some_and(|l| l.joint().coords().iter().all(|c| c.is_finite()))
+            });
+        let mut vels = Vec::with_capacity(template.body_handles.len());
+        self.body_velocities(template, &mut vels);
+        joints && vels.iter().all(|(v, w)| v.is_finite() && w.is_finite())
     }
 
     /// Every robot body's (centre-of-mass linear, angular) velocity in the
@@ -934,6 +963,47 @@ mod tests {
   </worldbody>
   <actuator><motor joint="limbx/1" gear="300" ctrlrange="-1 1" ctrllimited="true"/></actuator>
 </mujoco>"#;
+
+    /// Sets the robot's multibody generalized velocities: `f(dof, &mut v)`.
+    fn set_gen_vel(sim: &mut Sim, t: &RobotTemplate, f: impl Fn(usize, &mut f32)) {
+        let mbs = &mut sim.world.multibody_joints;
+        let id = mbs.rigid_body_link(t.torso()).unwrap().multibody;
+        let mb = mbs.get_multibody_mut(id).unwrap();
+        for (i, v) in mb.generalized_velocity_mut().iter_mut().enumerate() {
+            f(i, v);
+        }
+    }
+
+    #[test]
+    fn a_joint_state_the_observation_cannot_read_is_unstable() {
+        let t = RobotTemplate::from_str(ONE_LIMB, Path::new("one_limb.xml")).unwrap();
+        let mut sim = Sim::new(&t, PhysicsParams::fast());
+        sim.step(&t, &[0.0]);
+        assert!(!sim.is_unstable(&t));
+        // The rigid-body copies stay as the step left them (finite, slow):
+        // only the joint state that the observation reads goes bad.
+        let rigid_ok = |sim: &Sim| {
+            t.body_handles.iter().all(|&h| {
+                let rb = &sim.world.bodies[h];
+                rb.linvel().is_finite() && rb.linvel().length() < 1e3
+            })
+        };
+        let dof = t.actuators[0].dof;
+        // A NaN generalized velocity (the hinge's qvel in the observation).
+        set_gen_vel(&mut sim, &t, |i, v| {
+            if i == dof {
+                *v = f32::NAN
+            }
+        });
+        assert!(rigid_ok(&sim) && sim.is_unstable(&t));
+        // Finite generalized velocities so large that the limbs' velocities
+        // made from them overflow.
+        set_gen_vel(&mut sim, &t, |_, v| *v = f32::MAX);
+        let mut vels = Vec::new();
+        sim.body_velocities(&t, &mut vels);
+        assert!(vels.iter().any(|(v, w)| !(v.is_finite() && w.is_finite())));
+        assert!(rigid_ok(&sim) && sim.is_unstable(&t));
+    }
 
     /// (largest overshoot past the upper limit as a fraction of the range,
     /// largest angle reached) under full torque for 25 steps.
