@@ -76,7 +76,7 @@ def main():
     for k, v in held.items():
         target = "e2e best or within one std" if k == "e2e best" else (
             k if k == "<= 15 min" else f"{k} >= 20 % above Zero Shot")
-        print(f"- {target}: {sum(v)} of {n}")
+        print(f"- {target}: {sum(v)} of {len(v)}")
     print(f"- every target: {sum(1 for r in table if r[-1] == 'yes')} of {n}")
 
 
