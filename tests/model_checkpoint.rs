@@ -5,7 +5,7 @@ use model_common::{batch, tiny_cfg, upload, widen_decoders};
 use morphadapt::device::backend::AdamConfig;
 use morphadapt::device::{Backend, TensorLike};
 use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
-use morphadapt::model::{ActorCritic, PpoMinibatch, Task};
+use morphadapt::model::{ActorCritic, ModelConfig, PpoMinibatch, Task};
 use morphadapt::reference::CpuBackend;
 use std::path::PathBuf;
 
@@ -150,4 +150,46 @@ fn adam_state_round_trips() {
         assert_eq!(b.download(&p.value), b.download(&q.value), "{}", p.name);
         assert_eq!(p.value.shape(), q.value.shape());
     }
+}
+
+/// A model without a positional table (`pos_embedding = false`) saves a zero
+/// table, and a zero table loads as that model; tables that disagree
+/// between the nets are an error naming the tensor.
+#[test]
+fn a_zero_positional_table_loads_as_a_model_without_one() {
+    let b = CpuBackend::new();
+    let cfg = ModelConfig {
+        pos_embedding: false,
+        ..tiny_cfg(Task::Flat)
+    };
+    let m = ActorCritic::new(&b, cfg.clone(), 3).unwrap();
+    let ck = m.to_checkpoint(&b);
+    for net in ["mu_net", "v_net"] {
+        let pe = ck.get(&format!("{net}.pos_embedding.pe")).unwrap();
+        assert!(pe.data.iter().all(|&v| v == 0.0), "{net}: table not zero");
+    }
+    let m2 = ActorCritic::<CpuBackend>::from_checkpoint(&b, &ck).unwrap();
+    assert_eq!(m2.config(), &cfg);
+    let pe = m2.params().by_name("mu_net.pos_embedding.pe").unwrap();
+    assert!(pe.fixed && !pe.trainable);
+    // The same seed with a learnt table: every other tensor is equal.
+    let learnt = ActorCritic::new(&b, tiny_cfg(Task::Flat), 3).unwrap();
+    let lk = learnt.to_checkpoint(&b);
+    assert!(
+        ActorCritic::<CpuBackend>::from_checkpoint(&b, &lk)
+            .unwrap()
+            .config()
+            .pos_embedding
+    );
+    for (name, t) in &lk.tensors {
+        if !name.ends_with("pos_embedding.pe") {
+            assert_eq!(ck.get(name).unwrap().data, t.data, "{name}");
+        }
+    }
+    let mut mixed = ck.clone();
+    mixed.insert_tensor(
+        "v_net.pos_embedding.pe",
+        lk.get("v_net.pos_embedding.pe").unwrap().clone(),
+    );
+    expect_err(&mixed, &["v_net.pos_embedding.pe", "not all zero"]);
 }

@@ -629,3 +629,44 @@ fn backward_work_follows_what_trains() {
     assert_eq!(c.count("mul_channels_backward"), 2);
     assert_eq!(c.count("embed_backward"), 0);
 }
+
+/// On a base without a positional table, no method trains it: it stays zero
+/// through training, e2e trains everything else, and the one choice that
+/// would train only it (`--embedding pos`) is refused.
+#[test]
+fn a_base_without_positional_table_keeps_it_zero_under_every_method() {
+    let b = CpuBackend::new();
+    let mut fx = fixture(&b, Task::Flat, 13);
+    fx.cfg.pos_embedding = false;
+    let n = fx.r_mu.len() / fx.cfg.num_actions();
+    let r_mu = b.upload(&fx.r_mu, &[n, fx.cfg.num_actions()]);
+    let r_val = b.upload(&fx.r_val, &[n, 1]);
+    let adam = AdamConfig {
+        lr: 1e-2,
+        ..Default::default()
+    };
+    let tables = ["mu_net.pos_embedding.pe", "v_net.pos_embedding.pe"];
+    for (label, s) in all_methods(fx.cfg.layers) {
+        let mut m = base(&b, &fx.cfg, 5);
+        if label == "embedding pos" {
+            let e = peft::apply(&b, &mut m, &s, 9, None).unwrap_err();
+            assert!(e.to_string().contains("pos_embedding = false"), "{e}");
+            continue;
+        }
+        peft::apply(&b, &mut m, &s, 9, None).unwrap();
+        for _ in 0..2 {
+            let g = grads_of(&b, &m, &fx.d, &r_mu, &r_val);
+            m.adam_step(&b, &g, &adam).unwrap();
+        }
+        for t in tables {
+            let p = m.params().by_name(t).unwrap();
+            assert!(!p.trainable, "{label}: {t} trains");
+            assert!(p.value.data.iter().all(|&v| v == 0.0), "{label}: {t} moved");
+        }
+        if label == "e2e" {
+            let c = Counts::of(&m);
+            let pe = 2 * fx.cfg.max_limbs * fx.cfg.d_model;
+            assert_eq!(c.trainable, c.base - fx.cfg.num_actions() - pe);
+        }
+    }
+}

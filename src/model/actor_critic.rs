@@ -136,7 +136,7 @@ impl<B: Backend> ActorCritic<B> {
             TransformerNet::build(b, &mut store, "mu_net.", &cfg, cfg.act_per_limb, &mut rng);
         let v_net = TransformerNet::build(b, &mut store, "v_net.", &cfg, 1, &mut rng);
         let a = cfg.num_actions();
-        let log_std = store.add("log_std", b.upload(&vec![cfg.std.ln(); a], &[1, a]), false);
+        let log_std = store.add_fixed("log_std", b.upload(&vec![cfg.std.ln(); a], &[1, a]));
         let n = store.len();
         Ok(ActorCritic {
             cfg,
@@ -565,6 +565,21 @@ pub fn infer_config(ck: &Checkpoint) -> Result<ModelConfig> {
             pe.shape
         ),
     };
+    // A table of zeros is a model without one (`ModelConfig::pos_embedding`);
+    // a learnt table is never all zero. v_net's must agree.
+    let pos_embedding = pe.data.iter().any(|&v| v != 0.0);
+    let vpe = ck.require("v_net.pos_embedding.pe")?;
+    if vpe.data.iter().any(|&v| v != 0.0) != pos_embedding {
+        let (v, mu) = if pos_embedding {
+            ("all zero", "not")
+        } else {
+            ("not all zero", "all zero")
+        };
+        bail!(
+            "{o}: tensor v_net.pos_embedding.pe is {v} while mu_net.pos_embedding.pe is {mu}: \
+             both nets learn a positional table or neither has one"
+        );
+    }
     let mut layers = 0;
     while ck
         .get(&format!(
@@ -608,6 +623,7 @@ pub fn infer_config(ck: &Checkpoint) -> Result<ModelConfig> {
         heads,
         ff,
         max_limbs,
+        pos_embedding,
         limb_obs,
         act_per_limb,
         decoder_dims,

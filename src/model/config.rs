@@ -29,6 +29,11 @@ pub struct ModelConfig {
     pub ff: usize,
     /// Limb tokens (MAX_LIMBS) and rows of the positional table.
     pub max_limbs: usize,
+    /// A learnt positional table added to each limb token (Metamorph's
+    /// POS_EMBEDDING = "learnt"). `false` keeps the table at zero and out of
+    /// every method's trainable set (ModuMorph's POS_EMBEDDING = None), so
+    /// a token says only what its limb's features say.
+    pub pos_embedding: bool,
     /// Proprioceptive features per limb.
     pub limb_obs: usize,
     /// Action slots per limb (mu_net's output per token).
@@ -56,6 +61,7 @@ impl Default for ModelConfig {
             heads: 2,
             ff: 1024,
             max_limbs: 12,
+            pos_embedding: true,
             limb_obs: 52,
             act_per_limb: 2,
             decoder_dims: vec![],
@@ -195,6 +201,9 @@ mod tests {
         let c: ModelConfig = toml::from_str("d_model = 32\nlayers = 2").unwrap();
         assert_eq!(c.d_model, 32);
         assert_eq!(c.heads, 2);
+        assert!(c.pos_embedding);
+        let off: ModelConfig = toml::from_str("pos_embedding = false").unwrap();
+        assert!(!off.pos_embedding);
         let e = toml::from_str::<ModelConfig>("d_modle = 32").unwrap_err();
         assert!(e.to_string().contains("d_modle"), "{e}");
     }

@@ -17,7 +17,7 @@ pub struct LimbEmbedding {
 impl LimbEmbedding {
     /// Registers `{prefix}limb_embed.weight|bias` and `{prefix}pos_embedding.pe`.
     /// Init as Metamorph: weight U(±embed_init), bias nn.Linear's default,
-    /// pe ~ N(0, 1).
+    /// pe ~ N(0, 1); without `learnt_pos`, pe is zero and fixed.
     pub fn build<B: Backend>(
         b: &B,
         store: &mut ParamStore<B::Tensor>,
@@ -25,12 +25,17 @@ impl LimbEmbedding {
         d: usize,
         limb_obs: usize,
         max_limbs: usize,
+        learnt_pos: bool,
         embed_init: f32,
         rng: &mut InitRng,
     ) -> Self {
         let (_, bias) = init::linear_default(rng, d, limb_obs);
         let w = init::uniform(rng, d * limb_obs, embed_init);
-        let pe = init::normal(rng, max_limbs * d);
+        // Drawn either way, so every other tensor's init is the same at a seed.
+        let mut pe = init::normal(rng, max_limbs * d);
+        if !learnt_pos {
+            pe.fill(0.0);
+        }
         let weight = store.add(
             &format!("{prefix}limb_embed.weight"),
             b.upload(&w, &[d, limb_obs]),
@@ -41,11 +46,13 @@ impl LimbEmbedding {
             b.upload(&bias, &[d]),
             true,
         );
-        let pos = store.add(
-            &format!("{prefix}pos_embedding.pe"),
-            b.upload(&pe, &[max_limbs, d]),
-            true,
-        );
+        let pos_name = format!("{prefix}pos_embedding.pe");
+        let pe = b.upload(&pe, &[max_limbs, d]);
+        let pos = if learnt_pos {
+            store.add(&pos_name, pe, true)
+        } else {
+            store.add_fixed(&pos_name, pe)
+        };
         store.param_mut(pos).file_shape = Some(vec![max_limbs, 1, d]);
         LimbEmbedding {
             weight,

@@ -14,6 +14,9 @@ pub struct Param<T> {
     pub value: T,
     /// Adam updates it and backward computes its gradient only when set.
     pub trainable: bool,
+    /// Never trains, whatever a method selects (a disabled positional
+    /// table, log_std): `set_trainable_where` leaves it frozen.
+    pub fixed: bool,
     /// The shape in a checkpoint when it differs from the in-memory one
     /// (the positional table is `[P, 1, d]` there, `[P, d]` here).
     pub file_shape: Option<Vec<usize>>,
@@ -91,6 +94,15 @@ impl<T: TensorLike> ParamStore<T> {
 
     /// Registers a parameter; panics on a duplicate name (a model bug).
     pub fn add(&mut self, name: &str, value: T, trainable: bool) -> ParamId {
+        self.push(name, value, trainable, false)
+    }
+
+    /// Registers a parameter that never trains (`Param::fixed`).
+    pub fn add_fixed(&mut self, name: &str, value: T) -> ParamId {
+        self.push(name, value, false, true)
+    }
+
+    fn push(&mut self, name: &str, value: T, trainable: bool, fixed: bool) -> ParamId {
         assert!(
             !self.by_name.contains_key(name),
             "parameter {name} registered twice"
@@ -100,6 +112,7 @@ impl<T: TensorLike> ParamStore<T> {
             name: name.to_string(),
             value,
             trainable,
+            fixed,
             file_shape: None,
             file_transposed: false,
         });
@@ -141,13 +154,13 @@ impl<T: TensorLike> ParamStore<T> {
         self.params.iter_mut()
     }
 
-    /// Sets the trainable flag of every parameter whose name satisfies `pred`;
-    /// returns how many matched.
+    /// Sets the trainable flag of every parameter whose name satisfies `pred`
+    /// (a fixed one stays frozen); returns how many matched.
     pub fn set_trainable_where(&mut self, pred: impl Fn(&str) -> bool, trainable: bool) -> usize {
         let mut n = 0;
         for p in &mut self.params {
             if pred(&p.name) {
-                p.trainable = trainable;
+                p.trainable = trainable && !p.fixed;
                 n += 1;
             }
         }

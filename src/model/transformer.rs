@@ -68,6 +68,7 @@ impl TransformerNet {
             d,
             cfg.limb_obs,
             cfg.max_limbs,
+            cfg.pos_embedding,
             cfg.embed_init,
             rng,
         );

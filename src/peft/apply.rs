@@ -3,13 +3,13 @@
 //! bits unchanged by training.
 
 use super::net::{Net, NETS};
-use super::spec::{Critic, Method, MethodSpec};
+use super::spec::{Critic, EmbedPart, Method, MethodSpec};
 use super::{decoder, embedding, full, input_adapter, layers, lora, prefix};
 use crate::device::Backend;
 use crate::exp::checkpoint::Checkpoint;
 use crate::model::init;
 use crate::model::ActorCritic;
-use anyhow::Result;
+use anyhow::{bail, Result};
 
 /// The checkpoint metadata key holding a run's `MethodSpec` (JSON).
 pub const META_PEFT: &str = "morphadapt.peft";
@@ -68,6 +68,16 @@ pub fn apply<B: Backend>(
     seed: u64,
     prefix_tokens: Option<&Checkpoint>,
 ) -> Result<()> {
+    if spec.method == Method::Embedding
+        && spec.embedding == EmbedPart::Pos
+        && !model.config().pos_embedding
+    {
+        bail!(
+            "--method embedding --embedding pos would train nothing: the base has no \
+             positional table (model pos_embedding = false; its pos_embedding.pe is zero and \
+             fixed)"
+        );
+    }
     model.params_mut().set_trainable_where(|_| true, false);
     // A stream of its own, so the method's init never shifts a scratch model's.
     let mut rng = init::rng(seed ^ 0x7065_6674_5f69_6e69);
