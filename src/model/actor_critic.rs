@@ -567,17 +567,15 @@ pub fn infer_config(ck: &Checkpoint) -> Result<ModelConfig> {
     };
     // A table of zeros is a model without one (`ModelConfig::pos_embedding`);
     // a learnt table is never all zero. v_net's must agree.
-    let pos_embedding = pe.data.iter().any(|&v| v != 0.0);
-    let vpe = ck.require("v_net.pos_embedding.pe")?;
-    if vpe.data.iter().any(|&v| v != 0.0) != pos_embedding {
-        let (v, mu) = if pos_embedding {
-            ("all zero", "not")
-        } else {
-            ("not all zero", "all zero")
-        };
+    let learnt = |t: &HostTensor| t.data.iter().any(|&v| v != 0.0);
+    let pos_embedding = learnt(pe);
+    if learnt(ck.require("v_net.pos_embedding.pe")?) != pos_embedding {
+        let zero = |l: bool| if l { "not all zero" } else { "all zero" };
         bail!(
-            "{o}: tensor v_net.pos_embedding.pe is {v} while mu_net.pos_embedding.pe is {mu}: \
-             both nets learn a positional table or neither has one"
+            "{o}: tensor v_net.pos_embedding.pe is {} while mu_net.pos_embedding.pe is {}: \
+             both nets learn a positional table or neither has one",
+            zero(!pos_embedding),
+            zero(pos_embedding)
         );
     }
     let mut layers = 0;
