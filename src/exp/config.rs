@@ -173,6 +173,11 @@ pub struct RunConfig {
     /// base, their adapter directories) besides init and final; None: all.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub keep_checkpoints: Option<usize>,
+    /// Never prune the iteration checkpoints whose iteration is a multiple
+    /// of this: the snapshots a scaling curve is evaluated on
+    /// (`scripts/scaling_eval.sh`); None: prune as keep_checkpoints says.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keep_every: Option<usize>,
 }
 
 fn d_checkpoint_every() -> usize {
@@ -185,6 +190,7 @@ impl Default for RunConfig {
             checkpoint_every: d_checkpoint_every(),
             iterations: None,
             keep_checkpoints: None,
+            keep_every: None,
         }
     }
 }
@@ -303,6 +309,15 @@ impl Config {
                 "run.keep_checkpoints = 0: must be > 0 (the last iteration checkpoint is what \
                  --resume continues from)"
             );
+        }
+        if let Some(k) = self.run.keep_every {
+            if k == 0 || k % self.run.checkpoint_every != 0 {
+                bail!(
+                    "run.keep_every = {k}: must be a positive multiple of run.checkpoint_every ({}), \
+                     or no snapshot would ever be written",
+                    self.run.checkpoint_every
+                );
+            }
         }
         if self.run.iterations == Some(0) {
             bail!("run.iterations must be > 0");

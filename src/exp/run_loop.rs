@@ -26,7 +26,9 @@
 //! is written and the run returns [`Stopped`] (exit 143 / 130). A checkpoint
 //! whose tensors hold a NaN or an infinity is never written.
 //! `run.keep_checkpoints = K` keeps the last K iteration checkpoints (and
-//! what `RunStart` writes beside them) besides init and final.
+//! what `RunStart` writes beside them) besides init and final;
+//! `run.keep_every = E` also keeps every iteration checkpoint whose
+//! iteration is a multiple of E (a scaling curve's snapshots).
 
 use super::checkpoint::Checkpoint;
 use super::config::{Config, PhysicsConfig};
@@ -411,11 +413,17 @@ fn save_training_checkpoint<B: Backend, E: VecEnvApi, S: RunStart>(
 
 /// Removes all but the last `keep` iteration checkpoints (and what the
 /// start wrote beside them); a file that cannot be removed is a warning.
-fn prune_checkpoints<S: RunStart>(layout: &RunLayout, start: &S, keep: Option<usize>) {
+fn prune_checkpoints<S: RunStart>(
+    layout: &RunLayout,
+    start: &S,
+    keep: Option<usize>,
+    keep_every: Option<usize>,
+) {
     let Some(keep) = keep else { return };
     let all = layout.iteration_checkpoints();
     let old = all.len().saturating_sub(keep);
-    for (_, p) in &all[..old] {
+    let snapshot = |i: usize| keep_every.is_some_and(|e| i % e == 0);
+    for (_, p) in all[..old].iter().filter(|(i, _)| !snapshot(*i)) {
         let tag = p
             .file_stem()
             .map(|s| s.to_string_lossy().to_string())
@@ -590,7 +598,7 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
         let due = s.iteration % cfg.run.checkpoint_every == 0 || stop.is_some();
         if due && s.iteration < iterations {
             save_training_checkpoint(b, &ppo, &meta, &layout.iter(s.iteration))?;
-            prune_checkpoints(layout, start, keep);
+            prune_checkpoints(layout, start, keep, cfg.run.keep_every);
         }
         start.iteration_done(&s);
         if let Some(signal) = stop {

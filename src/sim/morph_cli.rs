@@ -36,10 +36,20 @@ pub enum MorphCmd {
     /// Write the six-robot adaptation test set: four held-out robots with
     /// different limb trees, a kinematic variant of one and a dynamic variant
     /// of another (OUT/xml/1..6.xml, OUT/metadata/, OUT/testset.json).
+    /// `--near MUTANTS --train TRAIN` is the near set (mutants of four
+    /// different training robots, no limb tree a training robot's);
+    /// `--holdout DIR` the far set (any robots, e.g. random designs).
+    #[command(group(clap::ArgGroup::new("pool").required(true).args(["holdout", "near"])))]
     Testset {
-        /// Held-out robots (DIR/xml/*.xml with DIR/metadata/, or DIR/*.xml).
+        /// Far set: held-out robots (DIR/xml/*.xml with DIR/metadata/, or DIR/*.xml).
         #[arg(long)]
-        holdout: PathBuf,
+        holdout: Option<PathBuf>,
+        /// Near set: mutants PARENT-mutate-K.xml of the --train robots.
+        #[arg(long, requires = "train")]
+        near: Option<PathBuf>,
+        /// With --near: the training robots (their names and limb trees).
+        #[arg(long, requires = "near")]
+        train: Option<PathBuf>,
         /// A new or empty directory.
         #[arg(long)]
         out: PathBuf,
@@ -185,8 +195,20 @@ pub fn run_morph(cmd: MorphCmd) -> Result<()> {
             );
             Ok(())
         }
-        MorphCmd::Testset { holdout, out, seed } => {
-            let set = super::testset::write_testset(&holdout, &out, seed)?;
+        MorphCmd::Testset {
+            holdout,
+            near,
+            train,
+            out,
+            seed,
+        } => {
+            use super::testset::Pool;
+            let pool = match (holdout, near, train) {
+                (Some(holdout), _, _) => Pool::Far { holdout },
+                (None, Some(mutate), Some(train)) => Pool::Near { mutate, train },
+                _ => anyhow::bail!("morph testset: give --holdout DIR, or --near DIR with --train DIR"),
+            };
+            let set = super::testset::write_testset(&pool, &out, seed)?;
             for r in &set.robots {
                 let what = match r.variant_of {
                     Some(n) => format!("{} variant of {n}", r.kind),

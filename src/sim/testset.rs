@@ -1,8 +1,15 @@
-//! The adaptation test set: six robots numbered 1–6 drawn from a held-out
-//! directory. Robots 1–4 are held-out robots with four different limb trees;
-//! robot 5 is a kinematic variant of one of them and robot 6 a dynamic
-//! variant of another (the generator's variants, exactly what
+//! The adaptation test set: six robots numbered 1–6 drawn from a pool of
+//! held-out robots. Robots 1–4 are pool robots with four different limb
+//! trees; robot 5 is a kinematic variant of one of them and robot 6 a
+//! dynamic variant of another (the generator's variants, exactly what
 //! `morph generate --variants KIND --of SOURCE --seed S --count 1` writes).
+//!
+//! Two pools ([`Pool`]): **far**, random UNIMAL designs (`--holdout DIR`);
+//! **near**, mutants of the training robots (`--near DIR --train DIR`),
+//! where robots 1–4 are mutants of four different training robots (a
+//! mutant `P-mutate-K` names its parent `P`) and no limb tree among them
+//! is a training robot's: the paper's kind of test robot, one mutation
+//! away from the evolved population a base learns.
 //!
 //! Written in the generator's layout, `OUT/xml/N.xml` and
 //! `OUT/metadata/N.json`, plus `OUT/testset.json` saying where each came
@@ -20,10 +27,44 @@ use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
+use std::collections::HashSet;
 use std::path::{Path, PathBuf};
 
 /// Held-out robots in a test set.
 pub const HELD_OUT: usize = 4;
+
+/// Where the four held-out robots are drawn from.
+#[derive(Clone, Debug)]
+pub enum Pool {
+    /// Any robots (random designs: the far set).
+    Far { holdout: PathBuf },
+    /// Mutants `P-mutate-K` of the training robots `train/xml/P.xml`.
+    Near { mutate: PathBuf, train: PathBuf },
+}
+
+impl Pool {
+    /// `near` or `far`: the set's name wherever a figure comes from it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Pool::Far { .. } => "far",
+            Pool::Near { .. } => "near",
+        }
+    }
+    fn dir(&self) -> &Path {
+        match self {
+            Pool::Far { holdout } => holdout,
+            Pool::Near { mutate, .. } => mutate,
+        }
+    }
+}
+
+/// The training robot a mutant file `P-mutate-K.xml` was made from: `P`.
+pub fn mutant_parent(file: &Path) -> Option<String> {
+    let stem = file.file_stem()?.to_str()?;
+    let (parent, k) = stem.rsplit_once("-mutate-")?;
+    (!parent.is_empty() && !k.is_empty() && k.bytes().all(|b| b.is_ascii_digit()))
+        .then(|| parent.to_string())
+}
 
 /// One robot of `testset.json`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -40,6 +81,10 @@ pub struct TestRobot {
     pub kind: String,
     /// For a variant: the number of the held-out robot it varies.
     pub variant_of: Option<usize>,
+    /// For the near set: the training robot (file stem) that `source`
+    /// mutates, or that the robot `variant_of` mutates.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub parent: Option<String>,
     /// [`limb_tree`] of the robot (a variant shares its base's).
     pub limb_tree: String,
     pub num_limbs: usize,
@@ -50,7 +95,15 @@ pub struct TestRobot {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TestSet {
     pub seed: u64,
+    /// `near` or `far` ([`Pool::name`]); sets written before the near set
+    /// existed are far.
+    #[serde(default = "far")]
+    pub set: String,
+    /// The pool the robots came from (the mutants for near).
     pub holdout: PathBuf,
+    /// For near: the training robots whose limb trees were excluded.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train: Option<PathBuf>,
     pub robots: Vec<TestRobot>,
 }
 
@@ -77,41 +130,99 @@ struct Entry {
     record: TestRobot,
 }
 
-/// A held-out robot: its file, parsed morphology and limb tree.
+fn far() -> String {
+    "far".into()
+}
+
+/// A held-out robot: its file, parsed morphology and limb tree, and for
+/// the near set the training robot it mutates.
 struct Candidate {
     path: PathBuf,
     morph: Morphology,
     tree: String,
+    parent: Option<String>,
+}
+
+/// The limb trees of the training robots, and their file stems.
+fn training_trees(train: &Path) -> Result<(HashSet<String>, HashSet<String>)> {
+    let mut trees = HashSet::new();
+    let mut names = HashSet::new();
+    for p in list_robot_files(train)? {
+        trees.insert(limb_tree(&mjcf::load(&p)?));
+        if let Some(n) = p.file_stem().and_then(|s| s.to_str()) {
+            names.insert(n.to_string());
+        }
+    }
+    Ok((trees, names))
+}
+
+/// The pool's robots that may be drawn: every one for far; for near the
+/// mutants of a training robot whose limb tree no training robot has.
+fn candidates(pool: &Pool) -> Result<Vec<Candidate>> {
+    let files = list_robot_files(pool.dir())?;
+    let train = match pool {
+        Pool::Near { train, .. } => Some(training_trees(train)?),
+        Pool::Far { .. } => None,
+    };
+    let mut out = Vec::new();
+    for p in &files {
+        let morph = mjcf::load(p)?;
+        let tree = limb_tree(&morph);
+        let parent = match &train {
+            None => None,
+            Some((trees, names)) => {
+                let Some(parent) = mutant_parent(p) else {
+                    bail!(
+                        "robot file {}: a near pool holds mutants named PARENT-mutate-K.xml",
+                        p.display()
+                    );
+                };
+                if !names.contains(&parent) {
+                    bail!(
+                        "robot file {}: its parent {parent} is not among the training robots",
+                        p.display()
+                    );
+                }
+                if trees.contains(&tree) {
+                    continue;
+                }
+                Some(parent)
+            }
+        };
+        out.push(Candidate {
+            path: p.clone(),
+            morph,
+            tree,
+            parent,
+        });
+    }
+    Ok(out)
 }
 
 /// Chooses and builds the test set in memory (nothing is written).
-fn build(holdout: &Path, seed: u64) -> Result<(TestSet, Vec<Entry>)> {
-    let files = list_robot_files(holdout)?;
-    let mut cands = files
-        .iter()
-        .map(|p| {
-            let morph = mjcf::load(p)?;
-            let tree = limb_tree(&morph);
-            Ok(Candidate {
-                path: p.clone(),
-                morph,
-                tree,
-            })
-        })
-        .collect::<Result<Vec<_>>>()?;
+fn build(pool: &Pool, seed: u64) -> Result<(TestSet, Vec<Entry>)> {
+    let holdout = pool.dir();
+    let mut cands = candidates(pool)?;
+    let eligible = cands.len();
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     cands.shuffle(&mut rng);
     let mut chosen: Vec<Candidate> = Vec::new();
     for c in cands {
-        if chosen.len() < HELD_OUT && chosen.iter().all(|h| h.tree != c.tree) {
+        let new_tree = chosen.iter().all(|h| h.tree != c.tree);
+        let new_parent = c.parent.is_none() || chosen.iter().all(|h| h.parent != c.parent);
+        if chosen.len() < HELD_OUT && new_tree && new_parent {
             chosen.push(c);
         }
     }
     if chosen.len() < HELD_OUT {
+        let what = match pool {
+            Pool::Far { .. } => "different limb trees",
+            Pool::Near { .. } => "different limb trees (none a training robot's) from different parents",
+        };
         bail!(
-            "holdout directory {}: its {} robots have {} different limb trees, a test set needs {HELD_OUT}",
+            "{} pool {}: its {eligible} eligible robots give {} {what}, a test set needs {HELD_OUT}",
+            pool.name(),
             holdout.display(),
-            files.len(),
             chosen.len()
         );
     }
@@ -147,7 +258,8 @@ fn build(holdout: &Path, seed: u64) -> Result<(TestSet, Vec<Entry>)> {
         }
         let Some((b, g)) = made else {
             bail!(
-                "holdout directory {}: no held-out robot left to make a {kind:?} variant of: {}",
+                "{} pool {}: no held-out robot left to make a {kind:?} variant of: {}",
+                pool.name(),
                 holdout.display(),
                 why.join("; ")
             );
@@ -172,7 +284,12 @@ fn build(holdout: &Path, seed: u64) -> Result<(TestSet, Vec<Entry>)> {
     }
     let set = TestSet {
         seed,
+        set: pool.name().into(),
         holdout: holdout.to_path_buf(),
+        train: match pool {
+            Pool::Near { train, .. } => Some(train.clone()),
+            Pool::Far { .. } => None,
+        },
         robots: entries.iter().map(|e| e.record.clone()).collect(),
     };
     Ok((set, entries))
@@ -192,6 +309,7 @@ fn record(
         source: source.to_path_buf(),
         kind: kind.into(),
         variant_of,
+        parent: c.parent.clone(),
         limb_tree: c.tree.clone(),
         num_limbs: c.morph.num_limbs,
         dof: c.morph.dof,
@@ -225,7 +343,7 @@ fn held_out_metadata(xml: &Path, m: &Morphology) -> Result<String> {
 
 /// Builds the test set from `holdout` and writes it to `out`, which must not
 /// exist or be empty. Returns what `testset.json` says.
-pub fn write_testset(holdout: &Path, out: &Path, seed: u64) -> Result<TestSet> {
+pub fn write_testset(pool: &Pool, out: &Path, seed: u64) -> Result<TestSet> {
     if out.exists() {
         let empty = out.is_dir()
             && std::fs::read_dir(out)
@@ -239,7 +357,7 @@ pub fn write_testset(holdout: &Path, out: &Path, seed: u64) -> Result<TestSet> {
             );
         }
     }
-    let (set, entries) = build(holdout, seed)?;
+    let (set, entries) = build(pool, seed)?;
     let tmp = crate::util::atomic::temp_beside(out)?;
     let staged = stage(&tmp, &set, &entries);
     let moved = staged.and_then(|()| {
