@@ -206,7 +206,9 @@ pub fn run_morph(cmd: MorphCmd) -> Result<()> {
             let pool = match (holdout, near, train) {
                 (Some(holdout), _, _) => Pool::Far { holdout },
                 (None, Some(mutate), Some(train)) => Pool::Near { mutate, train },
-                _ => anyhow::bail!("morph testset: give --holdout DIR, or --near DIR with --train DIR"),
+                _ => anyhow::bail!(
+                    "morph testset: give --holdout DIR, or --near DIR with --train DIR"
+                ),
             };
             let set = super::testset::write_testset(&pool, &out, seed)?;
             for r in &set.robots {

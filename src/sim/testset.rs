@@ -217,7 +217,9 @@ fn build(pool: &Pool, seed: u64) -> Result<(TestSet, Vec<Entry>)> {
     if chosen.len() < HELD_OUT {
         let what = match pool {
             Pool::Far { .. } => "different limb trees",
-            Pool::Near { .. } => "different limb trees (none a training robot's) from different parents",
+            Pool::Near { .. } => {
+                "different limb trees (none a training robot's) from different parents"
+            }
         };
         bail!(
             "{} pool {}: its {eligible} eligible robots give {} {what}, a test set needs {HELD_OUT}",
