@@ -10,12 +10,15 @@
 # another machine. When the run is final the script writes, beside it:
 #   base.safetensors   the run's final checkpoint (weights, observation
 #                      statistics, config and robot list in its metadata)
-#   base.json          what made it and how it scores: the command, env
-#                      steps, wall time, last training return, and the
-#                      zero-shot return on the six test robots
-#                      (`morph testset` of ../shared/unimal/holdout, seed 0;
-#                      16 sampled episodes each, eval seed 0)
-# and removes run/checkpoints (the base is the final one); run/config.toml
+#   base.json          what made it and how it scores: the command, machine,
+#                      env steps, wall time, last training return, and the
+#                      final point of its scaling curve (scripts/scaling_eval.sh,
+#                      docs/results/scaling/NAME-sSEED.json): the mean over
+#                      its training robots (4 sampled episodes each) and the
+#                      zero-shot return on the near and far test sets (16
+#                      sampled episodes each, eval seed 0)
+# and removes run/checkpoints (the base is the final one; the curve's
+# snapshots are in its JSON); run/config.toml
 # is the config it was trained with. RAYON_NUM_THREADS sets the threads
 # (the committed bases: 1 each, two trained side by side).
 set -euo pipefail
@@ -42,31 +45,34 @@ if [[ ! -f $run/checkpoints/final.safetensors && ! -f $dir/base.safetensors ]]; 
 fi
 [[ -f $dir/base.safetensors ]] && { echo "$dir: exported already"; exit 0; }
 
-testset=runs/testset
-[[ -f $testset/testset.json ]] || $B morph testset --holdout "$shared/unimal/holdout" --out "$testset"
-$B eval --checkpoint "$run/checkpoints/final.safetensors" --robots "$testset/xml" \
-  --episodes 16 --sampled --seed 0 --device cpu --json > "$dir/zero-shot.json.tmp"
+# the final point of the scaling curve: training robots, near and far
+curve=docs/results/scaling/$name-s$seed.json
+scripts/scaling_eval.sh "$run" "$name-s$seed"
 cp "$run/checkpoints/final.safetensors" "$dir/base.safetensors.tmp"
-python3 - "$dir" "$run" "$config" "$cmd" <<'EOF'
+cpu="$(lscpu | sed -n 's/^Model name: *//p' | head -1), $(grep -q avx512f /proc/cpuinfo && echo AVX-512 || echo AVX2 only), $(nproc) vCPUs"
+python3 - "$dir" "$run" "$config" "$cmd" "$curve" "$cpu" "${RAYON_NUM_THREADS:-all}" <<'EOF'
 import json, os, sys
-d, run, config, cmd = sys.argv[1:]
+d, run, config, cmd, curve, cpu, threads = sys.argv[1:]
 rows = [json.loads(l) for l in open(os.path.join(run, "metrics.jsonl"))]
-zs = json.load(open(os.path.join(d, "zero-shot.json.tmp")))
+c = json.load(open(curve))
+final = next(p for p in c["points"] if p["checkpoint"] == "final.safetensors")
 last = rows[-10:]
 meta = {
     "config": "run/config.toml",
     "config_source": config,
     "command": cmd,
+    "machine": cpu,
+    "threads": threads,
     "env_steps": rows[-1]["env_steps"],
     "iterations": rows[-1]["iteration"],
     "wall_s": rows[-1]["wall_s"],
     "train_return_last10": sum(r["mean_return"] or 0 for r in last) / len(last),
     "train_ep_len_last10": sum(r["mean_ep_len"] or 0 for r in last) / len(last),
+    "scaling_curve": os.path.relpath(curve, d),
+    "train": dict(final["train"], eval=c["protocol"]["train"]),
     "zero_shot": {
-        "robots": "morphadapt morph testset --holdout ../shared/unimal/holdout --out runs/testset",
-        "eval": "morphadapt eval --checkpoint base.safetensors --robots runs/testset/xml --episodes 16 --sampled --seed 0",
-        "per_robot": {r["robot"]: r["mean_return"] for r in zs["robots"]},
-        "mean_return": zs["mean_return"],
+        "near": dict(final["near"], eval=c["protocol"]["near"]),
+        "far": dict(final["far"], eval=c["protocol"]["far"]),
     },
 }
 with open(os.path.join(d, "base.json.tmp"), "w") as f:
@@ -74,7 +80,6 @@ with open(os.path.join(d, "base.json.tmp"), "w") as f:
     f.write("\n")
 EOF
 mv "$dir/base.json.tmp" "$dir/base.json"
-rm "$dir/zero-shot.json.tmp"
 mv "$dir/base.safetensors.tmp" "$dir/base.safetensors"
 rm -rf "$run/checkpoints"
-echo "$dir: zero-shot mean return $(python3 -c "import json;print(round(json.load(open('$dir/base.json'))['zero_shot']['mean_return'],1))")"
+python3 -c "import json; m = json.load(open('$dir/base.json')); print('$dir: training robots', round(m['train']['mean_return'], 1), '| zero-shot near', round(m['zero_shot']['near']['mean_return'], 1), '| far', round(m['zero_shot']['far']['mean_return'], 1))"

@@ -22,6 +22,7 @@ pub mod load;
 pub mod md;
 pub mod pvalues;
 pub mod render;
+pub mod scaling;
 pub mod table;
 pub mod task;
 pub mod tex;
