@@ -6,6 +6,7 @@
 //! is refused with an error that names both files and the tensor.
 
 use super::apply::{self, in_module};
+use super::file_method;
 use super::lora::group_targets;
 use super::net::Net;
 use super::spec::{AdapterKind, Critic, EmbedPart, LoraGroup, Method, MethodSpec, PrefixInit};
@@ -40,8 +41,11 @@ pub struct AdapterConfig {
     pub base_model_sha256: String,
     pub task_type: String,
     pub target_networks: Vec<String>,
-    /// The finetune method that wrote it (`layers`, `lora`, …).
-    pub method: String,
+    /// The finetune method that wrote it (`layers`, `lora`, …); peft's own
+    /// files lack it, and then `peft_type` and `modules_to_save` tell it
+    /// (`file_method`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub method: Option<String>,
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub modules_to_save: Vec<String>,
     #[serde(default, skip_serializing_if = "Option::is_none")]
@@ -115,7 +119,7 @@ impl AdapterConfig {
                 .iter()
                 .map(|n| n.name().to_string())
                 .collect(),
-            method: spec.method.name().to_string(),
+            method: Some(spec.method.name().to_string()),
             modules_to_save: apply::modules_to_save(spec, has_hfield),
             r: None,
             lora_alpha: None,
@@ -198,11 +202,14 @@ impl AdapterConfig {
         Ok(c)
     }
 
-    /// The method this config describes (init options are irrelevant: the
-    /// tensors come from the file).
-    pub fn spec(&self, dir: &Path, n_layers: usize) -> Result<MethodSpec> {
-        let path = dir.join(CONFIG_FILE);
-        let method = match self.method.as_str() {
+    /// The finetune method: the `method` key, which must fit `peft_type`
+    /// and, for DIRECT, `modules_to_save`; without the key (peft's files),
+    /// what those two tell. `path`: this config, for the errors.
+    pub fn method(&self, path: &Path) -> Result<Method> {
+        let Some(name) = &self.method else {
+            return file_method::derive(self.peft_type, &self.modules_to_save, path);
+        };
+        let method = match name.as_str() {
             "layers" => Method::Layers,
             "embedding" => Method::Embedding,
             "decoder" => Method::Decoder,
@@ -219,12 +226,30 @@ impl AdapterConfig {
         };
         if self.peft_type != expected {
             bail!(
-                "{}: peft_type {:?} does not fit method {}",
+                "{}: peft_type {:?} does not fit method {name}",
                 path.display(),
                 self.peft_type,
-                self.method
             );
         }
+        if expected == PeftType::Direct {
+            let told = file_method::direct(&self.modules_to_save, path)?;
+            if told != method {
+                bail!(
+                    "{}: method {name} does not fit modules_to_save {:?} (a {} adapter's modules)",
+                    path.display(),
+                    self.modules_to_save,
+                    told.name()
+                );
+            }
+        }
+        Ok(method)
+    }
+
+    /// The method this config describes (init options are irrelevant: the
+    /// tensors come from the file).
+    pub fn spec(&self, dir: &Path, n_layers: usize) -> Result<MethodSpec> {
+        let path = dir.join(CONFIG_FILE);
+        let method = self.method(&path)?;
         let mut nets: Vec<Net> = Vec::new();
         for n in &self.target_networks {
             nets.push(Net::from_name(n).with_context(|| {
@@ -300,6 +325,16 @@ impl AdapterConfig {
                 // Direct: the modules are the file's; the method's options
                 // only name them.
                 spec.embedding = EmbedPart::Both;
+                if method == Method::Layers {
+                    let mut layers: Vec<usize> = self
+                        .modules_to_save
+                        .iter()
+                        .filter_map(|m| file_method::layer_of(m))
+                        .collect();
+                    layers.sort_unstable();
+                    layers.dedup();
+                    spec.layers = layers;
+                }
             }
         }
         if spec.layers.iter().any(|&l| l >= n_layers) || spec.prefix_layer >= n_layers {
@@ -451,7 +486,7 @@ impl AdapterDir {
                 bail!(
                     "{}: unexpected tensor {TENSOR_PREFIX}{k} (not part of a {} adapter on {})",
                     file.display(),
-                    self.config.method,
+                    spec.method.name(),
                     base.display()
                 );
             }

@@ -7,7 +7,8 @@
 //!   for e2e / scratch / zero-shot, `layers`, `embedding`, `decoder`,
 //!   `lora`, `input_adapter`, `prefix`); the computation itself lives in
 //!   `model` (`model::lora`, `model::prefix`, `model::input_adapter`);
-//! - `adapter_file`: peft-layout adapter directories; `load`: models with a
+//! - `adapter_file`: peft-layout adapter directories (`file_method`: the
+//!   method a file describes, told without its `method` key); `load`: models with a
 //!   method from run checkpoints or base + adapter; `merge`; `counts`.
 
 pub mod adapter_file;
@@ -16,6 +17,7 @@ pub mod cli;
 pub mod counts;
 pub mod decoder;
 pub mod embedding;
+pub mod file_method;
 pub mod full;
 pub mod input_adapter;
 pub mod layers;
