@@ -769,6 +769,7 @@ const GOOD: &str = r#"<mujoco model="unimal">
 const LIMB_GEOM: &str =
     r#"<geom name="limb/0" fromto="0 0 0 0 0 -0.3" size="0.05" density="500"/>"#;
 const LIMB_JOINT: &str = r#"<joint name="limbx/0" type="hinge" class="normal_joint" range="-30 60" pos="0 0 0.05" axis="1 0 0"/>"#;
+const MOTOR: &str = r#"<motor joint="limbx/0" gear="150"/>"#;
 
 fn edit(from: &str, to: &str) -> String {
     assert!(GOOD.contains(from), "test edit does not apply: {from}");
@@ -1000,6 +1001,81 @@ fn bad_robot_files() {
             &w("nan.xml", &edit("pos=\"0 0 0.5\"", "pos=\"0 nan 0.5\"")),
             &["<body name=\"torso/0\">", "attribute pos holds NaN"],
         ),
+        inspect(
+            "motor ctrlrange lo > hi",
+            &w(
+                "ctrlrange.xml",
+                &edit(MOTOR, &MOTOR.replace("/>", " ctrlrange=\"1 -1\" ctrllimited=\"true\"/>")),
+            ),
+            &["<motor> (line 23)", "motor ctrlrange [1, -1] is empty"],
+        ),
+        rollout(
+            "motor ctrlrange lo > hi from its default class",
+            &w(
+                "ctrlrange-class.xml",
+                &edit(
+                    "<geom type=\"capsule\"",
+                    "<motor ctrlrange=\"1 -1\" ctrllimited=\"true\"/><geom type=\"capsule\"",
+                ),
+            ),
+            &["<motor> (line 23)", "ctrlrange comes from its default class"],
+        ),
+        rollout(
+            "motor forcerange empty",
+            &w(
+                "forcerange.xml",
+                &edit(MOTOR, &MOTOR.replace("/>", " forcerange=\"1 1\" forcelimited=\"true\"/>")),
+            ),
+            &["<motor> (line 23)", "motor forcerange [1, 1] is empty"],
+        ),
+        inspect(
+            "joint actuatorfrcrange lo > hi",
+            &w(
+                "actuatorfrcrange.xml",
+                &edit(
+                    LIMB_JOINT,
+                    &LIMB_JOINT.replace("/>", " actuatorfrcrange=\"5 -5\" actuatorfrclimited=\"true\"/>"),
+                ),
+            ),
+            &["<joint name=\"limbx/0\">", "joint actuatorfrcrange [5, -5] is empty"],
+        ),
+        inspect(
+            "condim MuJoCo has not",
+            &w("condim.xml", &edit("condim=\"3\"", "condim=\"2\"")),
+            &["<geom name=\"torso/0\">", "condim 2 is not 1, 3, 4 or 6"],
+        ),
+        rollout(
+            "a body below MuJoCo's least inertia",
+            &w("tiny.xml", &edit(LIMB_GEOM, &LIMB_GEOM.replace("size=\"0.05\"", "size=\"1e-5\""))),
+            &["<body name=\"limb/0\">", "body inertia", "at least 1e-15"],
+        ),
+        inspect(
+            "site size negative",
+            &w(
+                "site.xml",
+                &edit(LIMB_GEOM, &format!("{LIMB_GEOM}<site name=\"touch\" size=\"-0.06\"/>")),
+            ),
+            &["<site name=\"touch\">", "site size 0 (-0.06) must be positive"],
+        ),
+        inspect(
+            "number too large for a double",
+            &w(
+                "overflow.xml",
+                &edit("<worldbody>", "<worldbody>\n    <light pos=\"0 0 1e309\"/>"),
+            ),
+            &["<light> (line 13)", "pos=\"0 0 1e309\" holds a number too large for a double"],
+        ),
+        inspect(
+            "builtin texture of width 0",
+            &w(
+                "texture-width.xml",
+                &edit(
+                    "<worldbody>",
+                    "<asset><texture name=\"grid\" builtin=\"checker\" width=\"0\" height=\"300\"/></asset>\n  <worldbody>",
+                ),
+            ),
+            &["<texture name=\"grid\">", "a builtin texture needs width > 0"],
+        ),
     ];
     // a bad robot among the training robots: the run is never created
     let robots = d.join("train");
@@ -1028,6 +1104,30 @@ fn bad_robot_files() {
         .collect(),
         expect: vec![bad, "is empty".into()],
     });
+    // a robot MuJoCo refuses for its ctrlrange alone: the run is never created
+    let robots2 = d.join("train-ctrl");
+    std::fs::create_dir_all(&robots2).unwrap();
+    std::fs::copy(&good, robots2.join("a.xml")).unwrap();
+    std::fs::copy(robot_dir.join("ctrlrange.xml"), robots2.join("b.xml")).unwrap();
+    let bad2 = s(&std::fs::canonicalize(robots2.join("b.xml")).unwrap());
+    cases.push(Case {
+        name: "pretrain on a robot with ctrlrange lo > hi",
+        args: [
+            "pretrain",
+            "--device",
+            "cpu",
+            "--config",
+            &s(&cfg),
+            "--robots",
+            &s(&robots2),
+            "--out",
+            &s(&d.join("run-ctrl")),
+        ]
+        .iter()
+        .map(OsString::from)
+        .collect(),
+        expect: vec![bad2, "motor ctrlrange [1, -1] is empty".into()],
+    });
     let fx = fixtures();
     let range = std::fs::canonicalize(robot_dir.join("range.xml")).unwrap();
     cases.push(Case {
@@ -1050,6 +1150,7 @@ fn bad_robot_files() {
     });
     check(&[&d], cases);
     assert!(!d.join("run").exists());
+    assert!(!d.join("run-ctrl").exists());
 }
 
 // ------------------------------------------------------------ configs

@@ -60,6 +60,9 @@ fn edit(from: &str, to: &str) -> String {
     GOOD.replace(from, to)
 }
 
+const LIMB_GEOM: &str =
+    r#"<geom name="limb/0" fromto="0 0 0 0 0 -0.3" size="0.05" density="500"/>"#;
+
 #[test]
 fn the_good_file_loads() {
     let p = write("good.xml", GOOD);
@@ -203,6 +206,182 @@ fn non_unimal_structures() {
         ),
         "13 bodies, at most 12",
     );
+}
+
+/// Every limited range MuJoCo's compiler refuses (lower end not below the
+/// upper one, while its flag is on), and the other values it refuses (each
+/// checked against MuJoCo 4.0.1 but the two marked stricter).
+#[test]
+fn ranges_and_values_mujoco_refuses() {
+    let motor = "<motor joint=\"limbx/0\" gear=\"150\"/>";
+    let joint = "range=\"-30 60\" pos=\"0 0 0.05\"";
+    let with_motor = |attrs: &str| {
+        edit(
+            motor,
+            &format!("<motor joint=\"limbx/0\" gear=\"150\" {attrs}/>"),
+        )
+    };
+    let with_joint = |attrs: &str| edit(joint, &format!("{joint} {attrs}"));
+    let cases: Vec<(&str, String, &[&str])> = vec![
+        (
+            "ctrl-inverted.xml",
+            with_motor("ctrlrange=\"1 -1\" ctrllimited=\"true\""),
+            &["<motor> (line 23)", "motor ctrlrange [1, -1] is empty"],
+        ),
+        (
+            "ctrl-empty.xml",
+            with_motor("ctrlrange=\"0.5 0.5\" ctrllimited=\"true\""),
+            &["motor ctrlrange [0.5, 0.5] is empty"],
+        ),
+        (
+            "ctrl-no-range.xml",
+            with_motor("ctrllimited=\"true\""),
+            &["ctrllimited is true but no ctrlrange is given"],
+        ),
+        (
+            // a written range switches an unwritten flag on (autolimits);
+            // MuJoCo takes a backwards one as no limit, refused here
+            "ctrl-auto.xml",
+            with_motor("ctrlrange=\"1 -1\""),
+            &["motor ctrlrange [1, -1] is empty"],
+        ),
+        (
+            "ctrl-class.xml",
+            edit(
+                "<geom type=\"capsule\"",
+                "<motor ctrlrange=\"1 -1\" ctrllimited=\"true\"/>\n    <geom type=\"capsule\"",
+            ),
+            &["<motor> (line 24)", "ctrlrange comes from its default class"],
+        ),
+        (
+            "ctrl-flag.xml",
+            with_motor("ctrlrange=\"-1 1\" ctrllimited=\"yes\""),
+            &["ctrllimited=\"yes\" is not true, false or auto"],
+        ),
+        (
+            "force-inverted.xml",
+            with_motor("forcerange=\"100 -100\" forcelimited=\"true\""),
+            &["<motor>", "motor forcerange [100, -100] is empty"],
+        ),
+        (
+            "actfrc-inverted.xml",
+            with_joint("actuatorfrcrange=\"5 -5\" actuatorfrclimited=\"true\""),
+            &["<joint name=\"limbx/0\">", "joint actuatorfrcrange [5, -5] is empty"],
+        ),
+        (
+            "range-no-limited.xml",
+            edit("<compiler angle=\"degree\"/>", "<compiler angle=\"degree\" autolimits=\"false\"/>")
+                .replace("limited=\"true\" range=\"-120 120\"", "range=\"-120 120\""),
+            &["<joint name=\"limbx/0\">", "range is given without limited", "autolimits"],
+        ),
+        (
+            "condim.xml",
+            edit("condim=\"3\"", "condim=\"2\""),
+            &["<geom name=\"torso/0\">", "condim 2 is not 1, 3, 4 or 6"],
+        ),
+        (
+            "condim-float.xml",
+            edit("condim=\"3\"", "condim=\"3.0\""),
+            &["<geom> (line 10)", "condim=\"3.0\" is not an integer"],
+        ),
+        (
+            "light-body.xml",
+            edit("size=\"0.05\" density=\"500\"", "size=\"1e-5\" density=\"500\""),
+            &["<body name=\"limb/0\">", "body inertia", "at least 1e-15"],
+        ),
+        (
+            // MuJoCo loads this torso's infinite mass; refused here
+            "overflowing-mass.xml",
+            edit("size=\"0.1\" density=\"1000\"", "size=\"1e300\" density=\"1000\""),
+            &["<body name=\"torso/0\">", "must be finite"],
+        ),
+        (
+            "fromto-close.xml",
+            edit("fromto=\"0 0 0 0 0 -0.3\"", "fromto=\"0 0 0 0 0 -1e-8\""),
+            &["<geom name=\"limb/0\">", "fromto has its two ends together"],
+        ),
+        (
+            "fromto-and-pos.xml",
+            edit("fromto=\"0 0 0 0 0 -0.3\"", "fromto=\"0 0 0 0 0 -0.3\" pos=\"0 0 0.1\""),
+            &["<geom name=\"limb/0\">", "both pos and fromto"],
+        ),
+        (
+            "axis-short.xml",
+            edit("axis=\"1 0 0\"", "axis=\"1e-8 0 0\""),
+            &["<joint name=\"limbx/0\">", "joint axis [1e-8, 0.0, 0.0] cannot be normalised"],
+        ),
+        (
+            "too-large.xml",
+            edit("gear=\"150\"", "gear=\"1e309\""),
+            &["<motor> (line 23)", "gear=\"1e309\" holds a number too large for a double"],
+        ),
+        (
+            "site-size.xml",
+            edit(LIMB_GEOM, &format!("{LIMB_GEOM}<site name=\"touch\" type=\"box\" size=\"0.05 -1 1\"/>")),
+            &["<site name=\"touch\">", "site size 1 (-1) must be positive for a box site"],
+        ),
+        (
+            "texture.xml",
+            edit(
+                "<worldbody>",
+                "<asset><texture name=\"grid\" type=\"2d\" builtin=\"checker\" width=\"300\" height=\"0\"/></asset>\n  <worldbody>",
+            ),
+            &["<texture name=\"grid\">", "a builtin texture needs height > 0"],
+        ),
+        (
+            "rgba.xml",
+            edit("density=\"500\"", "density=\"500\" rgba=\"1 1 1e39 1\""),
+            &["<geom name=\"limb/0\">", "too large for a float"],
+        ),
+    ];
+    for (name, text, needles) in cases {
+        for n in needles {
+            refused(name, &text, n);
+        }
+    }
+}
+
+/// What MuJoCo loads, the loader loads: a range that is off, increasing
+/// ranges with their flags written or not, the free joint's (MuJoCo never
+/// limits it), and values only the renderer reads.
+#[test]
+fn ranges_mujoco_accepts_still_load() {
+    let motor = "<motor joint=\"limbx/0\" gear=\"150\"/>";
+    for (name, text) in [
+        (
+            "ctrl-off.xml",
+            edit(motor, "<motor joint=\"limbx/0\" gear=\"150\" ctrlrange=\"1 -1\" ctrllimited=\"false\" forcerange=\"1 -1\"  forcelimited=\"false\"/>"),
+        ),
+        (
+            "ctrl-on.xml",
+            edit(motor, "<motor joint=\"limbx/0\" gear=\"150\" ctrlrange=\"-1 1\" forcerange=\"-100 100\" forcelimited=\"auto\"/>"),
+        ),
+        (
+            "free.xml",
+            edit("class=\"free\"/>", "class=\"free\" range=\"1 -1\" limited=\"true\" actuatorfrcrange=\"1 -1\" actuatorfrclimited=\"true\"/>"),
+        ),
+        (
+            "joint-force.xml",
+            edit("axis=\"1 0 0\"", "axis=\"1 0 0\" actuatorfrcrange=\"-5 5\""),
+        ),
+        (
+            "autolimits.xml",
+            edit("<compiler angle=\"degree\"/>", "<compiler angle=\"degree\" autolimits=\"false\"/>"),
+        ),
+        (
+            "render.xml",
+            edit(
+                "<worldbody>",
+                "<visual><map znear=\"0.01\"/><quality shadowsize=\"-1\"/></visual><asset><texture name=\"s\" type=\"skybox\" builtin=\"flat\" width=\"8\" height=\"0\"/></asset>\n  <worldbody><light pos=\"1e300 0 0\" diffuse=\"3e38 1 1\"/>",
+            ),
+        ),
+        ("condims.xml", edit("condim=\"3\"", "condim=\" +6 \"")),
+    ] {
+        let p = write(name, &text);
+        if let Err(e) = mjcf::load(&p) {
+            panic!("{name}: {e:#}");
+        }
+    }
 }
 
 fn run(args: &[&str], extra: &[&Path]) -> std::process::Output {

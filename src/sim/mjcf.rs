@@ -8,8 +8,11 @@
 //! its line.
 
 use super::layout::{JOINTS_PER_LIMB, MAX_LIMBS};
+use super::mjcf_limits::{self as limits, Given, Pair};
+use super::mjcf_unused;
 use super::morphology::{
-    add3, norm3, quat_mul, rotate, sub3, z_to_vec_quat, Body, Geom, GeomKind, Joint, Morphology,
+    add3, normvec, quat_mul, rotate, sub3, z_to_vec_quat, Body, Geom, GeomKind, Joint, Morphology,
+    MJ_EPS,
 };
 use anyhow::{anyhow, bail, Context, Result};
 use roxmltree::Node;
@@ -122,7 +125,24 @@ impl<'a, 'i> Resolved<'a, 'i> {
     fn scalar(&self, attr: &str, default: f64) -> Result<f64> {
         Ok(self.numbers(attr, 1, 1)?.map(|v| v[0]).unwrap_or(default))
     }
+
+    /// A limited range of this element (`None` when it is off); refuses an
+    /// inverted or empty one that is on.
+    fn limited(&self, p: Pair, autolimits: bool) -> Result<Option<[f64; 2]>> {
+        let at = here(self.node);
+        let g = Given {
+            at: &at,
+            flag: self.get(p.flag),
+            range: self.numbers(p.range, 2, 2)?.map(|v| [v[0], v[1]]),
+            range_from_class: self.node.attribute(p.range).is_none(),
+        };
+        limits::limited(p, &g, autolimits)
+    }
 }
+
+/// MuJoCo's `mjMINVAL`: the least mass and principal inertia it compiles
+/// for a moving body.
+const MJ_MINVAL: f64 = 1e-15;
 
 /// MuJoCo's default solref and solimp.
 const DEFAULT_SOLREF: [f64; 2] = [0.02, 1.0];
@@ -190,7 +210,7 @@ pub fn joint_limit_params(text: &str, file: &str) -> Result<Vec<JointLimitParams
 }
 
 /// `<body name="limb/3"> (line 12)`: how errors point at an element.
-fn here(node: Node) -> String {
+pub(super) fn here(node: Node) -> String {
     let pos = node.document().text_pos_at(node.range().start);
     match node.attribute("name") {
         Some(n) => format!(
@@ -202,7 +222,7 @@ fn here(node: Node) -> String {
     }
 }
 
-fn numbers(node: Node, attr: &str, s: &str, min: usize, max: usize) -> Result<Vec<f64>> {
+pub(super) fn numbers(node: Node, attr: &str, s: &str, min: usize, max: usize) -> Result<Vec<f64>> {
     let v: Vec<f64> = s
         .split_whitespace()
         .map(|t| t.parse::<f64>())
@@ -249,6 +269,7 @@ fn compile(text: &str, file: &str) -> Result<Morphology> {
         );
     }
     check_file_references(root)?;
+    mjcf_unused::check_document(root)?;
     let degree = match root
         .children()
         .find(|n| n.has_tag_name("compiler"))
@@ -258,9 +279,13 @@ fn compile(text: &str, file: &str) -> Result<Morphology> {
         Some("radian") => false,
         Some(other) => bail!("<compiler angle=\"{other}\">: expected degree or radian"),
     };
+    let mut autolimits = true;
     if let Some(c) = root.children().find(|n| n.has_tag_name("compiler")) {
         if c.attribute("coordinate") == Some("global") {
             bail!("<compiler coordinate=\"global\"> is not supported (UNIMAL files are local)");
+        }
+        if let Some(v) = c.attribute("autolimits") {
+            autolimits = parse_bool(c, "autolimits", v)?;
         }
     }
     let timestep = match root.children().find(|n| n.has_tag_name("option")) {
@@ -291,6 +316,7 @@ fn compile(text: &str, file: &str) -> Result<Morphology> {
     let mut b = Builder {
         defaults: &defaults,
         degree,
+        autolimits,
         bodies: Vec::new(),
         root_joint: None,
     };
@@ -309,7 +335,7 @@ fn compile(text: &str, file: &str) -> Result<Morphology> {
         );
     }
 
-    let dof = attach_motors(root, &defaults, &mut bodies, &root_joint)?;
+    let dof = attach_motors(root, &defaults, autolimits, &mut bodies, &root_joint)?;
     let total_mass = bodies.iter().map(|b| b.mass).sum();
     let num_limbs = bodies.len() - 1;
     Ok(Morphology {
@@ -375,6 +401,8 @@ fn leaves_directory(p: &str) -> bool {
 struct Builder<'d> {
     defaults: &'d Defaults,
     degree: bool,
+    /// `<compiler autolimits>`: an unwritten `limited` follows the range.
+    autolimits: bool,
     bodies: Vec<Body>,
     root_joint: Option<String>,
 }
@@ -447,7 +475,27 @@ impl<'d> Builder<'d> {
                     "{}: explicit <inertial> is not supported (UNIMAL masses come from geoms)",
                     here(el)
                 ),
-                "site" | "camera" | "light" => {}
+                // Not simulated, but checked as MuJoCo checks them.
+                "site" => {
+                    let r = Resolved::new(el, childclass, self.defaults)?;
+                    let class_size = match r.defaults.get("size") {
+                        Some(s) => Some(numbers(el, "size", s, 1, 3)?),
+                        None => None,
+                    };
+                    let own_size = match el.attribute("size") {
+                        Some(s) => Some(numbers(el, "size", s, 1, 3)?),
+                        None => None,
+                    };
+                    let fromto = r.numbers("fromto", 6, 6)?;
+                    mjcf_unused::site(el, r.get("type"), class_size, own_size, fromto)?;
+                }
+                "camera" => {
+                    let r = Resolved::new(el, childclass, self.defaults)?;
+                    if let Some(xy) = r.numbers("xyaxes", 6, 6)? {
+                        mjcf_unused::camera_xyaxes(el, &xy)?;
+                    }
+                }
+                "light" => {}
                 other => bail!("{}: unexpected element <{other}> in a body", here(el)),
             }
         }
@@ -470,6 +518,23 @@ impl<'d> Builder<'d> {
         let geom = self.geom(geom_node, childclass, is_torso)?;
         let mass = geom.density * geom.volume();
         let inertia = inertia(&geom, mass);
+        // MuJoCo refuses a moving body lighter than mjMINVAL ("mass and
+        // inertia of moving bodies must be larger than mjMINVAL"); a mass
+        // that overflowed is refused too.
+        for (what, v) in [
+            ("mass", mass),
+            ("inertia", inertia[0]),
+            ("inertia", inertia[1]),
+            ("inertia", inertia[2]),
+        ] {
+            if !(v.is_finite() && v >= MJ_MINVAL) {
+                bail!(
+                    "{}: body {what} {v:e} (from its geom's size and density or mass) \
+                     must be finite and at least {MJ_MINVAL:e}",
+                    here(node)
+                );
+            }
+        }
 
         let (world_pos, world_quat) = match parent {
             None => (pos, quat),
@@ -483,6 +548,12 @@ impl<'d> Builder<'d> {
                 )
             }
         };
+        if !world_pos.iter().chain(&world_quat).all(|x| x.is_finite()) {
+            bail!(
+                "{}: the body's world pose is not finite (a pos or quat too large)",
+                here(node)
+            );
+        }
         let index = self.bodies.len();
         self.bodies.push(Body {
             name,
@@ -522,9 +593,14 @@ impl<'d> Builder<'d> {
             .ok_or_else(|| anyhow!("{}: joint without a name", here(el)))?
             .to_string();
         let axis_raw = r.vec3("axis", [0.0, 0.0, 1.0])?;
-        let n = norm3(axis_raw);
-        if n < 1e-10 {
-            bail!("{}: joint axis has zero length", here(el));
+        let n = normvec(&mut axis_raw.clone());
+        // MuJoCo: "axis too small in joint"; an overflowing one is refused too.
+        if n < MJ_EPS || !n.is_finite() {
+            bail!(
+                "{}: joint axis {axis_raw:?} cannot be normalised (its length must be at \
+                 least 1e-7 and finite)",
+                here(el)
+            );
         }
         let axis = [axis_raw[0] / n, axis_raw[1] / n, axis_raw[2] / n];
         let pos = r.vec3("pos", [0.0; 3])?;
@@ -532,19 +608,8 @@ impl<'d> Builder<'d> {
             .numbers("range", 2, 2)?
             .map(|v| [v[0], v[1]])
             .unwrap_or([0.0, 0.0]);
-        let has_range = r.get("range").is_some();
-        let limited = match r.get("limited") {
-            None | Some("auto") => has_range,
-            Some(s) => parse_bool(el, "limited", s)?,
-        };
-        if limited && range[0] >= range[1] {
-            bail!(
-                "{}: joint range [{}, {}] is empty (lower must be below upper)",
-                here(el),
-                range[0],
-                range[1]
-            );
-        }
+        let limited = r.limited(limits::JOINT_RANGE, self.autolimits)?.is_some();
+        r.limited(limits::JOINT_FORCE, self.autolimits)?;
         let (range_deg, range_rad) = if self.degree {
             (range, [range[0].to_radians(), range[1].to_radians()])
         } else {
@@ -618,9 +683,19 @@ impl<'d> Builder<'d> {
                 let from = [ft[0], ft[1], ft[2]];
                 let to = [ft[3], ft[4], ft[5]];
                 let axis = sub3(from, to);
-                let len = norm3(axis);
-                if len < 1e-10 {
-                    bail!("{}: capsule fromto has zero length", here(el));
+                let len = normvec(&mut axis.clone());
+                // MuJoCo: "fromto points too close in geom".
+                if len / 2.0 < MJ_EPS {
+                    bail!(
+                        "{}: capsule fromto has its two ends together (at least 1e-7 apart)",
+                        here(el)
+                    );
+                }
+                if r.vec3("pos", [0.0; 3])? != [0.0; 3] {
+                    bail!(
+                        "{}: both pos and fromto are given (MuJoCo refuses a geom with both)",
+                        here(el)
+                    );
                 }
                 let mid = [
                     (from[0] + to[0]) / 2.0,
@@ -636,12 +711,12 @@ impl<'d> Builder<'d> {
             friction[..f.len()].copy_from_slice(&f);
         }
         let condim = match r.get("condim") {
-            Some(s) => s
-                .trim()
-                .parse::<i32>()
-                .map_err(|_| anyhow!("{}: condim=\"{s}\" is not an integer", here(el)))?,
+            Some(s) => mjcf_unused::int_attr(el, "condim", s)? as i32,
             None => 3,
         };
+        if ![1, 3, 4, 6].contains(&condim) {
+            bail!("{}: condim {condim} is not 1, 3, 4 or 6", here(el));
+        }
         let mut geom = Geom {
             name,
             kind,
@@ -704,6 +779,7 @@ fn inertia(g: &Geom, mass: f64) -> [f64; 3] {
 fn attach_motors(
     root: Node,
     defaults: &Defaults,
+    autolimits: bool,
     bodies: &mut [Body],
     root_joint: &str,
 ) -> Result<usize> {
@@ -725,6 +801,10 @@ fn attach_motors(
                 bail!("{}: a motor on the torso's free joint", here(m));
             }
             let gear = r.numbers("gear", 1, 6)?.map(|g| g[0]).unwrap_or(1.0);
+            // The simulator clips actions to [-1, 1] and reads neither range;
+            // they are checked as MuJoCo checks them.
+            r.limited(limits::CTRL, autolimits)?;
+            r.limited(limits::FORCE, autolimits)?;
             let joint = bodies
                 .iter_mut()
                 .flat_map(|b| b.joints.iter_mut())
@@ -747,8 +827,11 @@ fn to3(v: &[f64]) -> [f64; 3] {
 
 fn normalize_quat(node: Node, v: &[f64]) -> Result<[f64; 4]> {
     let n = v.iter().map(|x| x * x).sum::<f64>().sqrt();
-    if n < 1e-10 {
-        bail!("{}: quat has zero length", here(node));
+    if n < 1e-10 || !n.is_finite() {
+        bail!(
+            "{}: quat {v:?} cannot be normalised (its length must be at least 1e-10 and finite)",
+            here(node)
+        );
     }
     Ok([v[0] / n, v[1] / n, v[2] / n, v[3] / n])
 }

@@ -5,6 +5,8 @@ pub mod env_cli;
 pub mod generate;
 pub mod layout;
 pub mod mjcf;
+pub mod mjcf_limits;
+pub mod mjcf_unused;
 pub mod morph_cli;
 pub mod morphology;
 pub mod observation;

@@ -186,6 +186,30 @@ pub fn norm3(v: [f64; 3]) -> f64 {
     (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
 }
 
+/// MuJoCo's `mjEPS`: what its compiler takes as too small a squared length.
+pub const MJ_EPS: f64 = 1e-14;
+
+/// MuJoCo's `mjuu_normvec`: makes `v` unit and returns its length; returns 0
+/// and leaves `v` as it is when the squared length is below `MJ_EPS` (so the
+/// compiler's "too small" cuts at a length of 1e-7). A squared length that
+/// overflows gives an infinite length and a zero vector, as there.
+pub fn normvec(v: &mut [f64]) -> f64 {
+    let mut n = 0.0;
+    for x in v.iter() {
+        n += x * x;
+    }
+    if n < MJ_EPS {
+        return 0.0;
+    }
+    let n = n.sqrt();
+    if (n - 1.0).abs() > MJ_EPS {
+        for x in v.iter_mut() {
+            *x /= n;
+        }
+    }
+    n
+}
+
 pub fn sub3(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
@@ -216,6 +240,21 @@ mod tests {
 
     fn close(a: &[f64], b: &[f64]) -> bool {
         a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12)
+    }
+
+    /// MuJoCo's cut: a squared length below 1e-14 (a length of 1e-7) is 0.
+    #[test]
+    fn normvec_cuts_where_mujoco_does() {
+        let mut v = [3.0, 0.0, 4.0];
+        assert_eq!(normvec(&mut v), 5.0);
+        assert!(close(&v, &[0.6, 0.0, 0.8]));
+        let mut short = [9e-8, 0.0, 0.0];
+        assert_eq!(normvec(&mut short), 0.0);
+        assert_eq!(short, [9e-8, 0.0, 0.0], "left as it was");
+        assert!(normvec(&mut [1.1e-7, 0.0, 0.0]) > 0.0);
+        let mut huge = [1e300, 1.0, 0.0];
+        assert_eq!(normvec(&mut huge), f64::INFINITY);
+        assert_eq!(huge, [0.0; 3]);
     }
 
     #[test]
