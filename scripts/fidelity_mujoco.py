@@ -88,8 +88,19 @@ def runs_of(policies):
 
 
 def run_robots(run):
+    """The run's robot files: robots.json's entries {"path", "sha256"} are
+    relative to the run directory; an old record's absolute strings are
+    used as they are."""
     with open(os.path.join(run, "robots.json")) as f:
-        return json.load(f)
+        entries = json.load(f)
+    return [e if isinstance(e, str) else os.path.normpath(os.path.join(os.path.abspath(run), e["path"]))
+            for e in entries]
+
+
+def command_line():
+    """This command as run, absolute paths in it made relative to the
+    working directory (the record names no machine's directories)."""
+    return " ".join(os.path.relpath(x) if os.path.isabs(x) else x for x in sys.argv)
 
 
 def ours_eval(a, run, robots, episodes):
@@ -376,7 +387,7 @@ def main():
         "date": datetime.date.today().isoformat(),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs",
         "load_avg": os.getloadavg()[0],
-        "command": " ".join(sys.argv),
+        "command": command_line(),
         "mujoco": mujoco.__version__,
         "physics_flags": physics_flags(a),
         "mj_set": a.mj_set,

@@ -9,7 +9,8 @@
 # that a later call with the same arguments resumes it bit for bit on
 # another machine. When the run is final the script writes, beside it:
 #   base.safetensors   the run's final checkpoint (weights, observation
-#                      statistics, config and robot list in its metadata)
+#                      statistics, config and robot list in its metadata;
+#                      the robots relative to run/, which eval finds beside it)
 #   base.json          what made it and how it scores: the command, machine,
 #                      env steps, wall time, last training return, and the
 #                      final point of its scaling curve (scripts/scaling_eval.sh,

@@ -78,12 +78,19 @@ fn transfer_demo_runs_each_method_and_reports() {
             String::from_utf8_lossy(&o.stdout)
         )
     });
-    assert_eq!(j["base"], b.canonicalize().unwrap().to_str().unwrap());
+    // paths relative to the working directory (the child's is ours)
+    let here = std::env::current_dir().unwrap();
+    let named = |k: &str| {
+        let p = j[k].as_str().unwrap();
+        assert!(Path::new(p).is_relative(), "{k}: {p}");
+        here.join(p).canonicalize().unwrap()
+    };
+    assert_eq!(named("base"), b.canonicalize().unwrap());
     assert_eq!(
         (j["seed"].as_u64(), j["steps"].as_u64()),
         (Some(1), Some(2048))
     );
-    assert_eq!(j["robot"], r.canonicalize().unwrap().to_str().unwrap());
+    assert_eq!(named("robot"), r.canonicalize().unwrap());
     let rows = j["rows"].as_array().unwrap();
     let methods: Vec<&str> = rows.iter().map(|r| r["method"].as_str().unwrap()).collect();
     assert_eq!(

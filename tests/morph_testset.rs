@@ -67,13 +67,26 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     out
 }
 
+/// `out`'s test set, its paths resolved (they are stored relative to `out`).
 fn read_set(out: &Path) -> TestSet {
-    serde_json::from_slice(&std::fs::read(out.join("testset.json")).unwrap()).unwrap()
+    let raw: TestSet =
+        serde_json::from_slice(&std::fs::read(out.join("testset.json")).unwrap()).unwrap();
+    assert!(raw.holdout.is_relative(), "{}", raw.holdout.display());
+    assert!(raw.robots.iter().all(|r| r.source.is_relative()));
+    let mut set = TestSet::load(out).unwrap();
+    set.holdout = set.holdout.canonicalize().unwrap();
+    set.train = set.train.map(|t| t.canonicalize().unwrap());
+    for r in &mut set.robots {
+        r.source = r.source.canonicalize().unwrap();
+    }
+    set
 }
 
 /// Checks the six robots of a test set written to `out` from `h`.
 fn check_set(h: &Path, out: &Path, seed: u64) -> TestSet {
     let set = read_set(out);
+    let h = &h.canonicalize().unwrap();
+    assert_eq!(&set.holdout, h);
     assert_eq!(set.seed, seed);
     let f = files(out);
     let mut want: Vec<String> = (1..=6)

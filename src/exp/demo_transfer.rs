@@ -15,6 +15,7 @@ use crate::sweep::pool::run_pool;
 use crate::sweep::spec::Spec;
 use crate::sweep::task::RunResult;
 use crate::util::atomic::write_atomic;
+use crate::util::paths::{record_string, relative_to};
 use anyhow::{bail, Context, Result};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
@@ -60,7 +61,11 @@ pub struct Row {
 
 #[derive(Clone, Debug, Serialize)]
 pub struct TransferResult {
+    /// The robot and the base: printed (`--json`) relative to the working
+    /// directory, as a path given on the command line is.
+    #[serde(serialize_with = "from_working_dir")]
     pub robot: PathBuf,
+    #[serde(serialize_with = "from_working_dir")]
     pub base: PathBuf,
     /// The seed of every finetune run.
     pub seed: u64,
@@ -75,6 +80,16 @@ pub struct TransferResult {
     /// Where the runs and report.html are.
     #[serde(skip)]
     pub dir: PathBuf,
+}
+
+/// `p` relative to the working directory (as it is when either cannot be
+/// resolved).
+fn from_working_dir<S: serde::Serializer>(p: &Path, s: S) -> Result<S::Ok, S::Error> {
+    let rel = std::env::current_dir()
+        .ok()
+        .and_then(|here| relative_to(p, &here).ok())
+        .map_or_else(|| p.display().to_string(), |r| record_string(&r));
+    s.serialize_str(&rel)
 }
 
 /// The shipped base: under the working directory, else under the source
@@ -233,10 +248,12 @@ pub fn transfer(o: &TransferOptions) -> Result<TransferResult> {
         };
         let cfg = dir.join("finetune.toml");
         write_atomic(&cfg, DEMO_FINETUNE.as_bytes())?;
+        // the spec's paths are relative to its own directory, the demo's
+        let in_dir = |p: &Path| relative_to(p, &dir).map(|r| PathBuf::from(record_string(&r)));
         let spec = format!(
             "name = \"demo\"\ntask = \"flat\"\nconfig = \"finetune.toml\"\nbases = [{}]\nrobots = [{}]\nseeds = 1\nfirst_seed = {}\nsteps = {}\neval_episodes = {DEMO_EVAL_EPISODES}\n{}",
-            toml_str(&base),
-            toml_str(&robot),
+            toml_str(&in_dir(&base)?),
+            toml_str(&in_dir(&robot)?),
             o.seed.unwrap_or(DEMO_SEED),
             o.steps.unwrap_or(DEMO_STEPS),
             methods(mc.layers)

@@ -177,11 +177,6 @@ pub fn load_eval_setup<B: Backend>(
     task: Option<&str>,
 ) -> Result<EvalSetup<B>> {
     let (model, ck) = crate::peft::load_with_adapter(b, path, adapter)?;
-    let robots = if robots.is_empty() {
-        run_robots(&ck)?
-    } else {
-        list_robots(robots)?
-    };
     let task = match task {
         Some(t) => t.to_string(),
         None => ck
@@ -193,6 +188,12 @@ pub fn load_eval_setup<B: Backend>(
     // default clip), as finetune then runs it.
     let obs_norm = state_io::obs_norm_or_fresh(&ck, model.config().proprio_dim(), 10.0)?;
     let physics = checkpoint_physics(&ck)?;
+    // last: a checkpoint that cannot be evaluated says why first
+    let robots = if robots.is_empty() {
+        run_robots(&ck)?
+    } else {
+        list_robots(robots)?
+    };
     Ok(EvalSetup {
         model,
         robots,
@@ -212,7 +213,9 @@ pub fn checkpoint_physics(ck: &Checkpoint) -> Result<PhysicsConfig> {
     }
 }
 
-/// The robot files a pretrain checkpoint was trained on.
+/// The robot files a checkpoint was trained on: its metadata's record,
+/// relative to its run directory (`robot_record`) and checked against the
+/// recorded sha256s, or an old record's paths as they are.
 pub fn run_robots(ck: &Checkpoint) -> Result<Vec<PathBuf>> {
     let s = ck.meta(META_ROBOTS).with_context(|| {
         format!(
@@ -220,8 +223,13 @@ pub fn run_robots(ck: &Checkpoint) -> Result<Vec<PathBuf>> {
             ck.origin()
         )
     })?;
-    serde_json::from_str(s)
-        .with_context(|| format!("{}: metadata {META_ROBOTS} is malformed", ck.origin()))
+    let origin = format!("{} metadata {META_ROBOTS}", ck.origin());
+    let stored = super::robot_record::parse(s, &origin)?;
+    let run = ck
+        .source
+        .as_deref()
+        .and_then(super::robot_record::checkpoint_run_dir);
+    super::robot_record::resolve(&stored, run.as_deref(), &origin)
 }
 
 /// Runs every env to the end of its first episode with the mean action

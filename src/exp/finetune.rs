@@ -2,7 +2,8 @@
 //! PPO, training only what the method names, on the run loop `pretrain`
 //! uses (same layout, checkpoints, `--resume`), plus:
 //!
-//! - `RUN/peft.json`: the method, its options and the trainable counts;
+//! - `RUN/peft.json`: the method, its options and the trainable counts,
+//!   and the base (with its sha256) relative to the run directory;
 //! - `RUN/adapter/{init,iter_NNNNNN,final}/`: peft-layout adapters, written
 //!   before each checkpoint (every method but e2e and scratch, whose
 //!   checkpoints are the full model);
@@ -17,6 +18,7 @@ use super::checkpoint::Checkpoint;
 use super::config::Config;
 use super::eval::{episode_returns, ActionNoise};
 use super::pretrain::{parse_task, EnvFactory, Plan, RunLayout, RunStart, META_TASK};
+use super::robot_record;
 use super::run_loop::{claim_new, refuse_existing, resume_plan};
 use crate::device::{Backend, DeviceArg};
 use crate::model::actor_critic::infer_config;
@@ -27,6 +29,7 @@ use crate::rl::device_policy::DevicePolicy;
 use crate::rl::ppo::PpoState;
 use crate::rl::state_io;
 use crate::util::atomic::write_atomic;
+use crate::util::paths::{record_string, relative_to_new};
 use crate::util::signals::Stopped;
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
@@ -128,7 +131,7 @@ pub struct BaseStart {
 }
 
 impl BaseStart {
-    pub fn new(base: &Path, spec: MethodSpec, seed: u64) -> Result<Self> {
+    pub fn new(base: &Path, mut spec: MethodSpec, seed: u64) -> Result<Self> {
         let base = std::fs::canonicalize(base)
             .with_context(|| format!("--base {}: no such file", base.display()))?;
         let base_sha = sha256_file(&base)?;
@@ -138,6 +141,9 @@ impl BaseStart {
                     AdapterDir::load(Path::new(d)).with_context(|| format!("--prefix-init {d}"))?;
                 a.check_base(&base)
                     .with_context(|| format!("--prefix-init {d}: pretrained on another base"))?;
+                // absolute, so that the records can name it relative to the run
+                let abs = std::fs::canonicalize(d).with_context(|| format!("--prefix-init {d}"))?;
+                spec.prefix_init = peft::spec::PrefixInit::Dir(abs.to_string_lossy().into_owned());
                 Some(a.tensors)
             }
             _ => None,
@@ -155,20 +161,40 @@ impl BaseStart {
     }
 
     /// The start a run recorded in its `peft.json` (`--resume`); the base
-    /// must still be the file it started from.
+    /// must still be the file it started from. Its paths are relative to
+    /// the run directory; a record with an absolute `base` is from before,
+    /// and its prefix directory is as it was given (relative to the working
+    /// directory).
     pub fn from_run(layout: &RunLayout, seed: u64) -> Result<Self> {
-        let rec: PeftRecord =
-            serde_json::from_slice(&std::fs::read(peft_json(layout)).with_context(|| {
+        let path = peft_json(layout);
+        let mut rec: PeftRecord =
+            serde_json::from_slice(&std::fs::read(&path).with_context(|| {
                 format!(
                     "--resume: {} is not a run from a base (no peft.json)",
                     layout.root.display()
                 )
             })?)
-            .with_context(|| format!("{}: malformed", peft_json(layout).display()))?;
-        let mut start = BaseStart::new(Path::new(&rec.base), rec.spec, seed)?;
+            .with_context(|| format!("{}: malformed", path.display()))?;
+        let old = Path::new(&rec.base).is_absolute();
+        let base = layout.root.join(&rec.base);
+        if !old {
+            if let peft::spec::PrefixInit::Dir(d) = &rec.spec.prefix_init {
+                let d = layout.root.join(d).to_string_lossy().into_owned();
+                rec.spec.prefix_init = peft::spec::PrefixInit::Dir(d);
+            }
+        }
+        let mut start = BaseStart::new(&base, rec.spec, seed).with_context(|| {
+            format!(
+                "{}: base {} (relative to the run directory)",
+                path.display(),
+                rec.base
+            )
+        })?;
         if start.base_sha != rec.base_sha256 {
             bail!(
-                "--resume: the base {} changed since the run started (sha256 {} then, {} now)",
+                "--resume: the base {} changed since {} recorded it (base {}): sha256 {} then, {} now",
+                start.base.display(),
+                path.display(),
                 rec.base,
                 rec.base_sha256,
                 start.base_sha
@@ -197,24 +223,47 @@ impl BaseStart {
         Ok((m, ck))
     }
 
-    pub fn record<B: Backend>(&self, model: &ActorCritic<B>) -> PeftRecord {
+    /// `RUN/peft.json` of the run in `run` (which exists): the base and a
+    /// prefix directory relative to it.
+    pub fn record<B: Backend>(&self, model: &ActorCritic<B>, run: &Path) -> Result<PeftRecord> {
         let c = Counts::of(model);
-        PeftRecord {
-            method: self.spec.method.name().to_string(),
-            options: self.spec.options_json(),
+        let spec = self.recorded_spec(run)?;
+        Ok(PeftRecord {
+            method: spec.method.name().to_string(),
+            options: spec.options_json(),
             trainable_params: c.trainable,
             base_params: c.base,
             trainable_ratio: c.ratio(),
-            base: self.base.display().to_string(),
+            base: record_string(&relative_to_new(&self.base, run)?),
             base_sha256: self.base_sha.clone(),
-            spec: self.spec.clone(),
+            spec,
             eval_episodes: self.eval_episodes,
             eval_deterministic: self.eval_deterministic,
-        }
+        })
     }
 
-    fn adapter_config(&self, has_hfield: bool) -> AdapterConfig {
-        AdapterConfig::new(&self.spec, &self.base, &self.base_sha, has_hfield)
+    /// The method with its prefix directory, if any, relative to `run`.
+    fn recorded_spec(&self, run: &Path) -> Result<MethodSpec> {
+        let mut spec = self.spec.clone();
+        // only a prefix reads its directory (`new` made it absolute)
+        if let (Method::Prefix, peft::spec::PrefixInit::Dir(d)) = (&spec.method, &spec.prefix_init)
+        {
+            let rel = record_string(&relative_to_new(Path::new(d), run)?);
+            spec.prefix_init = peft::spec::PrefixInit::Dir(rel);
+        }
+        Ok(spec)
+    }
+
+    /// An adapter directory's config; it names the base relative to that
+    /// directory (`dir`, which need not exist yet).
+    fn adapter_config(&self, has_hfield: bool, dir: &Path) -> Result<AdapterConfig> {
+        let base = relative_to_new(&self.base, dir)?;
+        Ok(AdapterConfig::new(
+            &self.spec,
+            Path::new(&record_string(&base)),
+            &self.base_sha,
+            has_hfield,
+        ))
     }
 }
 
@@ -250,15 +299,17 @@ impl RunStart for BaseStart {
         Ok((m, state))
     }
 
-    fn metadata(&self) -> Vec<(String, String)> {
-        vec![
+    fn metadata(&self, layout: &RunLayout) -> Result<Vec<(String, String)>> {
+        let spec = self.recorded_spec(&layout.root)?;
+        let base = record_string(&relative_to_new(&self.base, &layout.root)?);
+        Ok(vec![
             (
                 peft::META_PEFT.to_string(),
-                serde_json::to_string(&self.spec).expect("spec serialises"),
+                serde_json::to_string(&spec).expect("spec serialises"),
             ),
-            (META_BASE.to_string(), self.base.display().to_string()),
+            (META_BASE.to_string(), base),
             (META_BASE_SHA.to_string(), self.base_sha.clone()),
-        ]
+        ])
     }
 
     fn before_checkpoint<B: Backend>(
@@ -272,12 +323,13 @@ impl RunStart for BaseStart {
             if self.print_counts {
                 eprintln!("{}", Counts::of(model).line());
             }
-            let rec = serde_json::to_string_pretty(&self.record(model))?;
+            let rec = serde_json::to_string_pretty(&self.record(model, &layout.root)?)?;
             write_atomic(&peft_json(layout), rec.as_bytes())?;
         }
         if self.spec.method.has_adapter() {
-            let cfg = self.adapter_config(model.config().has_hfield());
-            peft::adapter_file::save(b, model, &cfg, &adapter_dir(layout, tag))?;
+            let dir = adapter_dir(layout, tag);
+            let cfg = self.adapter_config(model.config().has_hfield(), &dir)?;
+            peft::adapter_file::save(b, model, &cfg, &dir)?;
         }
         Ok(())
     }
@@ -490,16 +542,14 @@ fn run_on<B: Backend, F: EnvFactory>(
     let (model, obs_norm, env_steps, record, _lock, final_checkpoint) =
         if start.spec.method == Method::ZeroShot {
             let (m, ck) = start.model(b)?;
-            let record = start.record(&m);
             if o.verbose {
                 eprintln!("{}", Counts::of(&m).line());
             }
             let lock = claim_new(layout)?;
+            let record = start.record(&m, &layout.root)?;
             write_atomic(&layout.config(), plan.cfg.to_toml().as_bytes())?;
-            write_atomic(
-                &layout.robots(),
-                serde_json::to_string_pretty(&plan.robots)?.as_bytes(),
-            )?;
+            let robots = robot_record::entries(&plan.robots, &layout.root)?;
+            robot_record::write_run_robots(&layout.root, &robots)?;
             write_atomic(
                 &peft_json(layout),
                 serde_json::to_string_pretty(&record)?.as_bytes(),
@@ -512,7 +562,7 @@ fn run_on<B: Backend, F: EnvFactory>(
             let ck = Checkpoint::load(&summary.final_checkpoint)?;
             let obs_norm = state_io::load_state(&ck)?.obs_norm;
             let steps = summary.last.as_ref().map_or(0, |l| l.env_steps);
-            let record = start.record(&m);
+            let record = start.record(&m, &layout.root)?;
             let fin = summary.final_checkpoint.clone();
             (m, obs_norm, steps, record, summary.lock, Some(fin))
         };

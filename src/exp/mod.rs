@@ -16,6 +16,7 @@ pub mod finetune;
 pub mod metrics;
 pub mod policy_cli;
 pub mod pretrain;
+pub mod robot_record;
 pub mod run_cli;
 pub mod run_loop;
 pub mod trace;

@@ -4,7 +4,8 @@
 //! between the two is how a new run gets its model and PPO state, and what
 //! it writes beside each checkpoint: a `RunStart`.
 //!
-//! RUN/config.toml (the effective config), RUN/robots.json, RUN/metrics.jsonl
+//! RUN/config.toml (the effective config), RUN/robots.json (each robot by a
+//! path relative to RUN and its sha256: `robot_record`), RUN/metrics.jsonl
 //! (one row per iteration), RUN/checkpoints/{init, iter_NNNNNN, final}.safetensors.
 //! A checkpoint holds the model, Adam's moments, PPO's carried state
 //! (normalisers, robot sampler, iteration), the environments' full state
@@ -33,6 +34,7 @@
 use super::checkpoint::Checkpoint;
 use super::config::{Config, PhysicsConfig};
 use super::metrics::{MetricsLog, MetricsRow};
+use super::robot_record;
 use crate::device::Backend;
 use crate::model::ActorCritic;
 use crate::rl::device_policy::DevicePolicy;
@@ -179,9 +181,10 @@ pub trait RunStart {
         robots: usize,
     ) -> Result<(ActorCritic<B>, PpoState)>;
 
-    /// Metadata written into every checkpoint.
-    fn metadata(&self) -> Vec<(String, String)> {
-        Vec::new()
+    /// Metadata written into every checkpoint of the run in `layout`
+    /// (paths in it relative to the run directory).
+    fn metadata(&self, _layout: &RunLayout) -> Result<Vec<(String, String)>> {
+        Ok(Vec::new())
     }
 
     /// Called before each checkpoint is written (`tag`: `init`,
@@ -236,11 +239,6 @@ pub fn resume_plan(layout: &RunLayout, adjust: impl FnOnce(&mut Config)) -> Resu
     let cfg_text = std::fs::read_to_string(layout.config())
         .with_context(|| format!("reading {}", layout.config().display()))?;
     cfg.physics = PhysicsConfig::of_stored(&cfg_text, &layout.config().display().to_string())?;
-    let robots: Vec<PathBuf> = serde_json::from_slice(
-        &std::fs::read(layout.robots())
-            .with_context(|| format!("reading {}", layout.robots().display()))?,
-    )
-    .with_context(|| format!("{}: not a list of robot paths", layout.robots().display()))?;
     let planned = cfg.iterations();
     adjust(&mut cfg);
     if cfg.iterations() != planned {
@@ -263,6 +261,8 @@ pub fn resume_plan(layout: &RunLayout, adjust: impl FnOnce(&mut Config)) -> Resu
         );
     };
     check_physics(&cfg.physics, &layout.config(), ck_path)?;
+    // after the checkpoint: a run that cannot resume says why first
+    let robots = super::robot_record::load_run_robots(&layout.root)?;
     Ok(Plan {
         cfg,
         robots,
@@ -351,7 +351,8 @@ struct EnvSide<'a> {
 /// Everything a checkpoint names besides the model and PPO's state.
 struct RunMeta<'a, S> {
     cfg: &'a Config,
-    robots: &'a [PathBuf],
+    /// The robots' record (`robot_record::metadata_value`).
+    robots: &'a str,
     start: &'a S,
     layout: &'a RunLayout,
 }
@@ -387,10 +388,10 @@ fn save_checkpoint<B: Backend, S: RunStart>(
         state_io::save_env_state(&mut ck, bytes, env.pending_obs);
     }
     ck.set_metadata(META_CONFIG, cfg.to_toml());
-    ck.set_metadata(META_ROBOTS, serde_json::to_string(robots)?);
+    ck.set_metadata(META_ROBOTS, robots);
     ck.set_metadata(META_TASK, cfg.env.task.clone());
     ck.set_metadata(META_ITERATION, state.iteration.to_string());
-    for (k, v) in meta.start.metadata() {
+    for (k, v) in meta.start.metadata(meta.layout)? {
         ck.set_metadata(&k, v);
     }
     ck.save(path)
@@ -469,7 +470,7 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
     let hfield_dim = probe.hfield.len() / probe.n.max(1);
     let obs_dim = probe.obs.len() / probe.n.max(1);
 
-    let (model, state, pending_obs, lock) = match &resume_from {
+    let (model, state, pending_obs, lock, record) = match &resume_from {
         Some((path, _)) => {
             let (mut m, ck) = crate::peft::load_model(b, path)?;
             m.adam_from_checkpoint(b, &ck)?;
@@ -496,30 +497,33 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
             // taken once the checkpoint has loaded: a bad one leaves the
             // directory as it was
             let lock = RunLock::acquire(&layout.root)?;
-            (m, state, pending, lock)
+            // an old run's robots.json stays as it is; its new checkpoints
+            // name the robots in the new form
+            let record = robot_record::entries(&robots, &layout.root)?;
+            (m, state, pending, lock, record)
         }
         None => {
             let (m, s) = start.init(b, &cfg, hfield_dim, obs_dim, robots.len())?;
             let lock = claim_new(layout)?;
             write_atomic(&layout.config(), cfg.to_toml().as_bytes())?;
-            write_atomic(
-                &layout.robots(),
-                serde_json::to_string_pretty(&robots)?.as_bytes(),
-            )?;
+            let record = robot_record::entries(&robots, &layout.root)?;
+            robot_record::write_run_robots(&layout.root, &record)?;
             let side = EnvSide {
                 env: env.save_state()?,
                 pending_obs: None,
             };
+            let robots_meta = robot_record::metadata_value(&record);
             let meta = RunMeta {
                 cfg: &cfg,
-                robots: &robots,
+                robots: &robots_meta,
                 start,
                 layout,
             };
             save_checkpoint(b, &m, &s, side, &meta, &layout.init())?;
-            (m, s, None, lock)
+            (m, s, None, lock, record)
         }
     };
+    let robots_meta = robot_record::metadata_value(&record);
     if resume_from.is_some() {
         // the resumed run starts from the checkpoint: keep the config it was written with
         write_atomic(&layout.config(), cfg.to_toml().as_bytes())?;
@@ -527,7 +531,7 @@ pub fn run<B: Backend, F: EnvFactory, S: RunStart>(
 
     let meta = RunMeta {
         cfg: &cfg,
-        robots: &robots,
+        robots: &robots_meta,
         start,
         layout,
     };

@@ -13,15 +13,16 @@
 //!
 //! Written in the generator's layout, `OUT/xml/N.xml` and
 //! `OUT/metadata/N.json`, plus `OUT/testset.json` saying where each came
-//! from. The choice depends only on the seed and the sorted file list. The
-//! whole directory is built beside OUT and renamed into place, so OUT is
-//! either absent, or complete.
+//! from (paths relative to OUT). The choice depends only on the seed and
+//! the sorted file list. The whole directory is built beside OUT and
+//! renamed into place, so OUT is either absent, or complete.
 
 use super::generate::{self, Design, VariantKind};
 use super::mjcf;
 use super::morphology::Morphology;
 use super::vec_env::list_robot_files;
 use crate::util::atomic::write_atomic;
+use crate::util::paths::{record_string, relative_to_new};
 use anyhow::{bail, Context, Result};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -75,7 +76,8 @@ pub struct TestRobot {
     pub file: String,
     /// Relative to OUT: `metadata/N.json`.
     pub metadata: String,
-    /// The held-out file it is, or that it is a variant of.
+    /// The held-out file it is, or that it is a variant of (in
+    /// `testset.json`: relative to OUT, as `holdout` and `train` are).
     pub source: PathBuf,
     /// `held_out`, `kinematic` or `dynamic`.
     pub kind: String,
@@ -343,8 +345,43 @@ fn held_out_metadata(xml: &Path, m: &Morphology) -> Result<String> {
     Ok(s)
 }
 
+impl TestSet {
+    /// This set with its paths relative to the directory `dir` (which
+    /// need not exist yet): what `testset.json` holds, so that the test set
+    /// moved together with its pool still names it.
+    fn relative_to(&self, dir: &Path) -> Result<TestSet> {
+        let rel = |p: &Path| -> Result<PathBuf> {
+            Ok(PathBuf::from(record_string(&relative_to_new(p, dir)?)))
+        };
+        let mut set = self.clone();
+        set.holdout = rel(&self.holdout)?;
+        set.train = self.train.as_deref().map(rel).transpose()?;
+        for r in &mut set.robots {
+            r.source = rel(&r.source)?;
+        }
+        Ok(set)
+    }
+
+    /// `DIR/testset.json`, its paths made usable from here (joined to DIR;
+    /// a set written before they were relative holds them as given).
+    pub fn load(dir: &Path) -> Result<TestSet> {
+        let path = dir.join("testset.json");
+        let text = std::fs::read_to_string(&path)
+            .with_context(|| format!("reading {}", path.display()))?;
+        let mut set: TestSet = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not a test set", path.display()))?;
+        set.holdout = dir.join(&set.holdout);
+        set.train = set.train.map(|t| dir.join(t));
+        for r in &mut set.robots {
+            r.source = dir.join(&r.source);
+        }
+        Ok(set)
+    }
+}
+
 /// Builds the test set from `holdout` and writes it to `out`, which must not
-/// exist or be empty. Returns what `testset.json` says.
+/// exist or be empty. Returns the set with its paths as given;
+/// `testset.json` holds them relative to `out`.
 pub fn write_testset(pool: &Pool, out: &Path, seed: u64) -> Result<TestSet> {
     if out.exists() {
         let empty = out.is_dir()
@@ -360,8 +397,9 @@ pub fn write_testset(pool: &Pool, out: &Path, seed: u64) -> Result<TestSet> {
         }
     }
     let (set, entries) = build(pool, seed)?;
+    let stored = set.relative_to(out)?;
     let tmp = crate::util::atomic::temp_beside(out)?;
-    let staged = stage(&tmp, &set, &entries);
+    let staged = stage(&tmp, &stored, &entries);
     let moved = staged.and_then(|()| {
         std::fs::rename(&tmp, out)
             .with_context(|| format!("renaming {} to {}", tmp.display(), out.display()))

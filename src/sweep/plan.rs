@@ -6,7 +6,7 @@
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeSet;
-use std::path::{Component, Path, PathBuf};
+use std::path::{Path, PathBuf};
 
 use super::layout::SweepDir;
 use super::spec::Spec;
@@ -63,30 +63,7 @@ pub fn safe_name(name: &str) -> String {
         .collect()
 }
 
-/// `target` relative to the directory `base` (both made absolute and
-/// canonical first, so `..` and symlinks are resolved).
-pub fn relative_to(target: &Path, base: &Path) -> Result<PathBuf> {
-    let t = target
-        .canonicalize()
-        .with_context(|| format!("resolving {}", target.display()))?;
-    let b = base
-        .canonicalize()
-        .with_context(|| format!("resolving {}", base.display()))?;
-    let tc: Vec<Component> = t.components().collect();
-    let bc: Vec<Component> = b.components().collect();
-    let common = tc.iter().zip(&bc).take_while(|(x, y)| x == y).count();
-    let mut out = PathBuf::new();
-    for _ in common..bc.len() {
-        out.push("..");
-    }
-    for c in &tc[common..] {
-        out.push(c.as_os_str());
-    }
-    if out.as_os_str().is_empty() {
-        out.push(".");
-    }
-    Ok(out)
-}
+pub use crate::util::paths::relative_to;
 
 /// The runs of `spec`, with paths relative to `dir` (which must exist).
 pub fn plan_runs(spec: &Spec, dir: &Path) -> Result<Vec<PlanRun>> {

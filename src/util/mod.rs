@@ -1,8 +1,9 @@
 //! Small shared helpers: logging, atomic writes, the run-directory lock,
-//! stop signals, resident memory.
+//! stop signals, resident memory, relative paths.
 
 pub mod atomic;
 pub mod memory;
+pub mod paths;
 pub mod progress;
 pub mod run_lock;
 pub mod signals;
