@@ -282,3 +282,120 @@ fn from_the_shared_holdout_when_present() {
     }
     std::fs::remove_dir_all(&out).ok();
 }
+
+fn near_testset(mutants: &Path, train: &Path, out: &Path, seed: u64) -> Output {
+    bin(
+        &["morph", "testset", "--seed", &seed.to_string()],
+        &[("--near", mutants), ("--train", train), ("--out", out)],
+    )
+}
+
+/// Copies robot `src` (xml and metadata) of `from` into `to` as `name`.
+fn copy_robot(from: &Path, src: &str, to: &Path, name: &str) {
+    for (sub, ext) in [("xml", "xml"), ("metadata", "json")] {
+        std::fs::create_dir_all(to.join(sub)).unwrap();
+        std::fs::copy(
+            from.join(sub).join(format!("{src}.{ext}")),
+            to.join(sub).join(format!("{name}.{ext}")),
+        )
+        .unwrap();
+    }
+}
+
+fn stems(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir.join("xml"))
+        .unwrap()
+        .map(|e| {
+            e.unwrap()
+                .path()
+                .file_stem()
+                .unwrap()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+/// The near set: mutants of four different training robots, none with a
+/// training robot's limb tree; deterministic; the same checks as far.
+#[test]
+fn near_set_from_mutants_of_different_parents() {
+    let train = holdout("near-train", 6, 40);
+    let other = holdout("near-other", 12, 41);
+    let parents = stems(&train);
+    // two "mutants" per parent: other designs named PARENT-mutate-K, and
+    // for the first parent a copy of a training robot, whose tree is a
+    // training robot's and must never be drawn
+    let pool = tmp("near-pool");
+    for (i, o) in stems(&other).iter().enumerate() {
+        copy_robot(
+            &other,
+            o,
+            &pool,
+            &format!("{}-mutate-{}", parents[i % 6], i / 6 + 1),
+        );
+    }
+    copy_robot(
+        &train,
+        &parents[1],
+        &pool,
+        &format!("{}-mutate-0", parents[0]),
+    );
+    let (a, b) = (tmp("near-a"), tmp("near-b"));
+    let o = near_testset(&pool, &train, &a, 3);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let set = check_set(&pool, &a, 3);
+    assert_eq!(set.set, "near");
+    assert_eq!(set.train, Some(train.canonicalize().unwrap()));
+    let train_trees: Vec<String> = parents
+        .iter()
+        .map(|p| limb_tree(&mjcf::load(&train.join(format!("xml/{p}.xml"))).unwrap()))
+        .collect();
+    let mut seen = Vec::new();
+    for r in &set.robots[..4] {
+        let parent = r.parent.clone().unwrap();
+        let stem = r.source.file_stem().unwrap().to_string_lossy().into_owned();
+        assert!(stem.starts_with(&format!("{parent}-mutate-")), "{stem}");
+        assert!(!seen.contains(&parent), "parent {parent} twice");
+        assert!(
+            !train_trees.contains(&r.limb_tree),
+            "{stem} has a training tree"
+        );
+        seen.push(parent);
+    }
+    for r in &set.robots[4..] {
+        assert_eq!(r.parent, set.robots[r.variant_of.unwrap() - 1].parent);
+    }
+    assert!(near_testset(&pool, &train, &b, 3).status.success());
+    assert_eq!(files(&a), files(&b), "same seed, same bytes");
+
+    // a pool file that is not PARENT-mutate-K, or whose parent is not a
+    // training robot, is refused naming it, and nothing is written
+    let c = tmp("near-c");
+    copy_robot(&other, &stems(&other)[0], &pool, "stray");
+    let o = near_testset(&pool, &train, &c, 3);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("stray.xml") && err.contains("PARENT-mutate-K"),
+        "{err}"
+    );
+    std::fs::rename(
+        pool.join("xml/stray.xml"),
+        pool.join("xml/nobody-mutate-0.xml"),
+    )
+    .unwrap();
+    let o = near_testset(&pool, &train, &c, 3);
+    assert_eq!(o.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("nobody-mutate-0.xml") && err.contains("not among the training robots"),
+        "{err}"
+    );
+    assert!(!c.exists());
+    for d in [&train, &other, &pool, &a, &b] {
+        std::fs::remove_dir_all(d).ok();
+    }
+}
