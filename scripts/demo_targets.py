@@ -8,7 +8,7 @@ Per file (one robot and seed): each method's return, and whether
 - every finetuned method is at least 20 % above Zero Shot (return >=
   zs + 0.2 |zs|, so that a negative zero-shot return has a target too);
 - e2e is the best, or within one std (of the best) of the best.
-These are the rules of src/exp/demo_targets.rs, which each demo prints
+These are the rules of src/demo/targets.rs, which each demo prints
 under its table. Prints a markdown table and how often each target holds.
 With `--by-robot` the table has one row per robot, its seeds side by side
 (files named ROBOT-sSEED.json; testN is test robot N), the best return of

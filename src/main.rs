@@ -1,7 +1,7 @@
 //! The `morphadapt` command line: parses arguments and dispatches, nothing else.
 
 use clap::{Parser, Subcommand};
-use morphadapt::{device, exp, kernels, peft, report, sim, stats, sweep};
+use morphadapt::{demo, device, exp, kernels, peft, report, sim, stats, sweep};
 
 #[derive(Parser)]
 #[command(
@@ -40,7 +40,7 @@ enum Cmd {
     /// Evaluate a checkpoint or run on robots.
     Eval(exp::cli::EvalArgs),
     /// The main job: a pretrained base adapted to a robot it has never seen (zero-shot, then four methods).
-    Demo(exp::cli::DemoArgs),
+    Demo(demo::cli::DemoArgs),
     /// Statistics of the study: compare two samples, aggregate methods (rliable).
     #[command(subcommand)]
     Stats(stats::cli::StatsCmd),
@@ -82,7 +82,7 @@ fn main() {
         Cmd::Finetune(a) => exp::cli::run_finetune(&a),
         Cmd::Adapter(c) => peft::cli::run(c),
         Cmd::Eval(a) => exp::cli::run_eval(&a),
-        Cmd::Demo(a) => exp::cli::run_demo(&a),
+        Cmd::Demo(a) => demo::cli::run_demo(&a),
         Cmd::Stats(c) => stats::cli::run(c),
         Cmd::Sweep(c) => sweep::cli::run_sweep(c),
         Cmd::Report(a) => report::cli::run(&a),

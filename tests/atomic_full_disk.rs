@@ -3,7 +3,7 @@
 //! The previous file must survive whole, no temporary file may be left, and
 //! the error must say what filled.
 
-use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
+use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::util::atomic::write_atomic;
 use std::path::{Path, PathBuf};
 use std::process::Command;

@@ -8,8 +8,8 @@
 //! checkpoint with an observation file, and a two-iteration pretrain run.
 
 mod run_common;
-use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::model::actor_critic::infer_config;
+use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
 use run_common::Tiny;
 use std::collections::BTreeMap;
 use std::ffi::OsString;

@@ -38,7 +38,7 @@ fn base(dir: &Path) -> PathBuf {
 }
 
 fn robot(dir: &Path) -> PathBuf {
-    let g = generate::random_robot(47, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap();
+    let g = generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED).unwrap();
     generate::write_all(&[g], &dir.join("robot"))
         .unwrap()
         .remove(0)

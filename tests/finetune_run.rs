@@ -4,7 +4,7 @@
 //! task, zero-shot, refusals, and pretraining from a base (prefix tokens,
 //! or the whole base continued).
 
-use morphadapt::exp::checkpoint::Checkpoint;
+use morphadapt::model::checkpoint::Checkpoint;
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
 use morphadapt::reference::CpuBackend;
 use morphadapt::sim::generate;
@@ -41,7 +41,7 @@ fn base(dir: &Path, task: Task, seed: u64) -> PathBuf {
 
 /// A generated robot that stands (the demo's generated pick 47).
 fn robot(dir: &Path) -> PathBuf {
-    let g = generate::random_robot(47, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap();
+    let g = generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED).unwrap();
     generate::write_all(&[g], &dir.join("robot"))
         .unwrap()
         .remove(0)
@@ -52,7 +52,7 @@ fn robots(dir: &Path) -> Vec<PathBuf> {
     generate::write_all(
         &[47, 161]
             .iter()
-            .map(|&i| generate::random_robot(i, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap())
+            .map(|&i| generate::random_robot(i, morphadapt::exp::quick::DEMO_ROBOT_SEED).unwrap())
             .collect::<Vec<_>>(),
         &dir.join("robots"),
     )

@@ -6,8 +6,8 @@
 //! `PROPTEST_RNG_SEED=N` explores others and `PROPTEST_CASES=N` changes the
 //! count.
 
-use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::exp::config::Config;
+use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::model::{ActorCritic, ModelConfig};
 use morphadapt::reference::CpuBackend;
 use morphadapt::sim::generate::{self, Design};

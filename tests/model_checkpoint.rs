@@ -4,7 +4,7 @@ mod model_common;
 use model_common::{batch, tiny_cfg, upload, widen_decoders};
 use morphadapt::device::backend::AdamConfig;
 use morphadapt::device::{Backend, TensorLike};
-use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
+use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::model::{ActorCritic, ModelConfig, PpoMinibatch, Task};
 use morphadapt::reference::CpuBackend;
 use std::path::PathBuf;

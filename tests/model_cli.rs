@@ -3,8 +3,8 @@
 
 use morphadapt::device::select::DeviceArg;
 use morphadapt::exp::bench_train::{bench_report, BenchTrainArgs};
-use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::exp::policy_cli::{run_policy, InitArgs, PolicyCmd};
+use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::model::Task;
 use std::path::PathBuf;
 

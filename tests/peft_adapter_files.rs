@@ -5,7 +5,7 @@
 mod model_common;
 use model_common::{batch, tiny_cfg, upload, widen_decoders};
 use morphadapt::device::{Backend, TensorLike};
-use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
+use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::model::{ActorCritic, Task};
 use morphadapt::peft::adapter_file::{self, sha256_file, AdapterConfig, AdapterDir};
 use morphadapt::peft::spec::AdapterKind;

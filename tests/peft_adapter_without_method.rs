@@ -4,8 +4,8 @@
 //! same results as with it; a DIRECT file whose `modules_to_save` tells no
 //! one method is refused (exit 1, naming the file and the field).
 
-use morphadapt::exp::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::model::actor_critic::infer_config;
+use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
 use morphadapt::reference::CpuBackend;
 use morphadapt::sim::generate;
@@ -67,7 +67,7 @@ fn fixture(name: &str) -> Fixture {
         .unwrap()
         .save(&b, &base)
         .unwrap();
-    let g = generate::random_robot(47, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap();
+    let g = generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED).unwrap();
     let robot = generate::write_all(&[g], &dir.join("robot"))
         .unwrap()
         .remove(0);

@@ -98,7 +98,7 @@ fn runs_state_keep_and_evaluate_in_their_physics() {
     }
     // the checkpoint carries the same
     let ck =
-        morphadapt::exp::checkpoint::Checkpoint::load(&a.join("checkpoints/final.safetensors"))
+        morphadapt::model::checkpoint::Checkpoint::load(&a.join("checkpoints/final.safetensors"))
             .unwrap();
     let meta: toml::Table = toml::from_str(ck.meta("morphadapt.config").unwrap()).unwrap();
     assert_eq!(meta["physics"].as_table().unwrap(), &p);

@@ -2,8 +2,9 @@
 //! robots that pass the viability test, a run directory, and both
 //! evaluations over them.
 
+use morphadapt::demo::scratch::{demo, DemoOptions};
 use morphadapt::device::DeviceArg;
-use morphadapt::exp::demo::{demo, viable, DemoOptions, DEMO_ROBOT_SEED, MIN_LIMBS};
+use morphadapt::exp::quick::{viable, DEMO_ROBOT_SEED, MIN_LIMBS};
 use morphadapt::sim::generate;
 
 #[test]
@@ -71,7 +72,7 @@ fn demo_takes_viable_robots_from_a_directory() {
         .collect();
     generate::write_all(&pick, &d.join("from")).unwrap();
 
-    let err = morphadapt::exp::demo::viable_robots_from(4, &d.join("from"), &d.join("few"))
+    let err = morphadapt::exp::quick::viable_robots_from(4, &d.join("from"), &d.join("few"))
         .unwrap_err()
         .to_string();
     assert!(err.contains("only 3 of its 6 robots"), "{err}");

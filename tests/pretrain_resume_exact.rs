@@ -10,10 +10,10 @@
 mod run_common;
 use anyhow::{bail, Result};
 use morphadapt::device::DeviceArg;
-use morphadapt::exp::checkpoint::Checkpoint;
 use morphadapt::exp::eval::{eval, EvalOptions};
 use morphadapt::exp::metrics::read_rows;
 use morphadapt::exp::pretrain::{pretrain, EnvFactory, PretrainOptions, RunLayout};
+use morphadapt::model::checkpoint::Checkpoint;
 use morphadapt::rl::env_api::{ObsBatch, StepOut, VecEnvApi};
 use morphadapt::rl::physics_env::PhysicsFactory;
 use morphadapt::rl::state_io::{BLOB_ENV_STATE, BLOB_PENDING_OBS};

@@ -8,11 +8,11 @@
 
 mod run_common;
 use morphadapt::device::DeviceArg;
-use morphadapt::exp::checkpoint::Checkpoint;
 use morphadapt::exp::eval::{eval, run_robots, EvalOptions};
 use morphadapt::exp::metrics::read_rows;
 use morphadapt::exp::pretrain::{pretrain, PretrainOptions, RunLayout};
 use morphadapt::exp::robot_record::load_run_robots;
+use morphadapt::model::checkpoint::Checkpoint;
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
 use morphadapt::peft::adapter_file::sha256_file;
 use morphadapt::reference::CpuBackend;
@@ -274,7 +274,7 @@ fn a_moved_finetune_finds_its_base_and_robot() {
     std::fs::remove_dir_all(&d).ok();
     std::fs::create_dir_all(&d).unwrap();
     let b = base(&d);
-    let g = morphadapt::sim::generate::random_robot(47, morphadapt::exp::demo::DEMO_ROBOT_SEED)
+    let g = morphadapt::sim::generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED)
         .unwrap();
     let robot = morphadapt::sim::generate::write_all(&[g], &d.join("robot"))
         .unwrap()

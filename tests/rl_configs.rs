@@ -48,7 +48,7 @@ fn pretrain_configs_are_paper_scale() {
 fn quick_config_is_the_embedded_one() {
     let p = Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/quick/flat.toml");
     let c = Config::load(&p).unwrap();
-    let embedded = Config::parse(morphadapt::exp::demo::QUICK_FLAT, "embedded").unwrap();
+    let embedded = Config::parse(morphadapt::exp::quick::QUICK_FLAT, "embedded").unwrap();
     assert_eq!(c, embedded);
     assert!(c.env.num_robots >= 2 && c.env.task == "flat");
 }

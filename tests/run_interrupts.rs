@@ -9,7 +9,7 @@
 //! iteration) and the quick config for the 10 s limit.
 
 mod run_common;
-use morphadapt::exp::checkpoint::Checkpoint;
+use morphadapt::model::checkpoint::Checkpoint;
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
 use morphadapt::reference::CpuBackend;
 use morphadapt::sim::generate;
@@ -89,7 +89,7 @@ fn inputs() -> &'static Inputs {
             .save(&b, &base)
             .unwrap();
         // a generated robot that stands (the demo's pick 47)
-        let g = generate::random_robot(47, morphadapt::exp::demo::DEMO_ROBOT_SEED).unwrap();
+        let g = generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED).unwrap();
         let robot = generate::write_all(&[g], &d.join("robot"))
             .unwrap()
             .remove(0);
@@ -542,7 +542,7 @@ fn quick_pretrain(out: &Path) -> Command {
         let robots = root().join("quick-robots");
         generate::write_random(3, 11, &robots).unwrap();
         let cfg = root().join("quick.toml");
-        std::fs::write(&cfg, morphadapt::exp::demo::QUICK_FLAT).unwrap();
+        std::fs::write(&cfg, morphadapt::exp::quick::QUICK_FLAT).unwrap();
         (robots, cfg)
     });
     let mut c = bin();

@@ -8,7 +8,7 @@
 //! of it written (no checkpoint, no adapter).
 
 mod run_common;
-use morphadapt::exp::checkpoint::Checkpoint;
+use morphadapt::model::checkpoint::Checkpoint;
 use morphadapt::model::{ActorCritic, ModelConfig, Task};
 use morphadapt::reference::CpuBackend;
 use run_common::{s, Tiny};
@@ -122,7 +122,7 @@ fn weights_made_non_finite_are_never_checkpointed() {
         .unwrap()
         .save(&b, &base)
         .unwrap();
-    let g = morphadapt::sim::generate::random_robot(47, morphadapt::exp::demo::DEMO_ROBOT_SEED)
+    let g = morphadapt::sim::generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED)
         .unwrap();
     let robot = morphadapt::sim::generate::write_all(&[g], &d.join("robot"))
         .unwrap()

@@ -6,9 +6,9 @@
 
 mod model_common;
 use model_common::{batch, upload};
+use morphadapt::demo::transfer::SHIPPED_BASE;
 use morphadapt::device::Backend;
 use morphadapt::exp::config::Config;
-use morphadapt::exp::demo_transfer::SHIPPED_BASE;
 use morphadapt::model::ActorCritic;
 use morphadapt::reference::CpuBackend;
 use std::path::{Path, PathBuf};

@@ -37,6 +37,20 @@ impl Resolved {
     }
 }
 
+/// Which f32 GEMM the cpu device (`reference::gemm`) computes with on this
+/// CPU: its AVX-512F kernels, or matrixmultiply's. The two sum in different
+/// orders, so runs on CPUs of the two kinds differ in the last bits and then
+/// diverge: results record it beside the device.
+pub fn cpu_path() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            return "AVX-512F GEMM";
+        }
+    }
+    "matrixmultiply GEMM"
+}
+
 /// What reports and `--json` outputs say about a device.
 #[derive(Clone, Debug, Serialize)]
 pub struct DeviceInfo {
@@ -52,7 +66,7 @@ impl DeviceInfo {
             name: format!(
                 "cpu ({} threads, {})",
                 rayon::current_num_threads(),
-                crate::reference::gemm::cpu_path()
+                cpu_path()
             ),
             backend: "native".into(),
             kind: "cpu".into(),

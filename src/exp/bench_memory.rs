@@ -94,7 +94,7 @@ pub fn measure<F: EnvFactory>(a: &BenchMemoryArgs, factory: &F) -> Result<Memory
         );
     }
     let mut cfg = Config::parse(
-        super::demo::QUICK_FLAT,
+        super::quick::QUICK_FLAT,
         "configs/quick/flat.toml (embedded)",
     )?;
     if let Some(n) = a.envs {
@@ -123,7 +123,7 @@ pub fn measure<F: EnvFactory>(a: &BenchMemoryArgs, factory: &F) -> Result<Memory
         ),
     };
     let result = (|| {
-        let (robots, _) = super::demo::viable_robots(cfg.env.num_robots, &dir)?;
+        let (robots, _) = super::quick::viable_robots(cfg.env.num_robots, &dir)?;
         let probe = Probe {
             early: a.early,
             last: a.iterations,

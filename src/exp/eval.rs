@@ -3,19 +3,16 @@
 //! evaluates; observations normalised with the statistics frozen in the
 //! checkpoint; per robot, the mean and std of the return over N episodes.
 
-use super::checkpoint::Checkpoint;
-use super::pretrain::{
-    list_robots, robot_name, EnvFactory, RunLayout, META_CONFIG, META_ROBOTS, META_TASK,
-};
+use super::run_loop::{EnvFactory, RunLayout, META_ROBOTS, META_TASK};
+pub use super::shared::{checkpoint_physics, episode_returns, ActionNoise};
+use super::shared::{list_robots, robot_name};
 use crate::device::{Backend, DeviceArg};
+use crate::model::checkpoint::Checkpoint;
 use crate::model::ActorCritic;
 use crate::rl::device_policy::DevicePolicy;
-use crate::rl::env_api::{PolicyApi, VecEnvApi};
 use crate::rl::state_io;
 use crate::sim::physics_config::{PhysicsArgs, PhysicsConfig};
 use anyhow::{bail, Context, Result};
-use rand::SeedableRng;
-use rand_distr::{Distribution, StandardNormal};
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 
@@ -50,27 +47,6 @@ pub struct EvalOptions {
     pub sampled: bool,
     /// Changes to the checkpoint's own physics (none: evaluate in it).
     pub physics: PhysicsArgs,
-}
-
-/// Gaussian action noise for sampled evaluation, from its own seeded stream.
-pub struct ActionNoise {
-    std: f64,
-    rng: rand_chacha::ChaCha8Rng,
-}
-
-impl ActionNoise {
-    pub fn new(std: f64, seed: u64) -> Self {
-        ActionNoise {
-            std,
-            rng: rand_chacha::ChaCha8Rng::seed_from_u64(seed ^ 0x6e6f_6973_65),
-        }
-    }
-    fn perturb(&mut self, mu: &mut [f32]) {
-        for m in mu {
-            let z: f64 = StandardNormal.sample(&mut self.rng);
-            *m = (*m as f64 + self.std * z) as f32;
-        }
-    }
 }
 
 pub fn resolve_checkpoint(p: &Path) -> Result<PathBuf> {
@@ -203,16 +179,6 @@ pub fn load_eval_setup<B: Backend>(
     })
 }
 
-/// The physics a checkpoint was trained with: its config's `[physics]`
-/// (`fast` for a config written before the section existed); the
-/// `default` profile for a checkpoint without a config (`policy init`).
-pub fn checkpoint_physics(ck: &Checkpoint) -> Result<PhysicsConfig> {
-    match ck.meta(META_CONFIG) {
-        Some(text) => PhysicsConfig::of_stored(text, &format!("{} metadata", ck.origin())),
-        None => Ok(PhysicsConfig::default()),
-    }
-}
-
 /// The robot files a checkpoint was trained on: its metadata's record,
 /// relative to its run directory (`robot_record`) and checked against the
 /// recorded sha256s, or an old record's paths as they are.
@@ -230,49 +196,6 @@ pub fn run_robots(ck: &Checkpoint) -> Result<Vec<PathBuf>> {
         .as_deref()
         .and_then(super::robot_record::checkpoint_run_dir);
     super::robot_record::resolve(&stored, run.as_deref(), &origin)
-}
-
-/// Runs every env to the end of its first episode with the mean action
-/// (or sampled ones, with `noise`); returns those episodes' returns (env
-/// order).
-pub fn episode_returns<E: VecEnvApi, P: PolicyApi>(
-    mut env: E,
-    policy: &mut P,
-    obs_norm: &crate::rl::normalizer::ObsNormalizer,
-    mut noise: Option<ActionNoise>,
-) -> Result<Vec<f64>> {
-    let n = env.num_envs();
-    env.set_robot_weights(&vec![1.0 / env.num_robots() as f64; env.num_robots()])?;
-    let mut ret: Vec<Option<f64>> = vec![None; n];
-    // the time limit ends every episode; this only guards a broken env
-    for _ in 0..100_000 {
-        if ret.iter().all(Option::is_some) {
-            break;
-        }
-        if let Some(signal) = crate::util::signals::pending() {
-            // only a run loop installs the handler: a finetune's evaluation
-            return Err(crate::util::signals::Stopped {
-                signal,
-                checkpoint: None,
-            }
-            .into());
-        }
-        let mut obs = env.observe();
-        obs_norm.normalize(&mut obs.obs);
-        let (mut mu, _) = policy.act(&obs)?;
-        if let Some(n) = noise.as_mut() {
-            n.perturb(&mut mu);
-        }
-        let out = env.step(&mu)?;
-        for ep in out.episodes {
-            if ret[ep.env].is_none() {
-                ret[ep.env] = Some(ep.ret);
-            }
-        }
-    }
-    ret.into_iter()
-        .map(|r| r.context("an evaluation episode never ended"))
-        .collect()
 }
 
 impl EvalReport {

@@ -5,7 +5,7 @@
 use crate::device::backend::PpoLossConfig;
 use crate::device::select::{resolve, DeviceArg, Resolved};
 use crate::device::{Backend, TensorLike};
-use crate::exp::checkpoint::{Checkpoint, HostTensor};
+use crate::model::checkpoint::{Checkpoint, HostTensor};
 use crate::model::{ActorCritic, ModelConfig, ObsBatch, PpoMinibatch, Task};
 use anyhow::{bail, Result};
 use std::path::{Path, PathBuf};

@@ -9,61 +9,14 @@ pub use super::run_loop::{
     META_ITERATION, META_ROBOTS, META_TASK,
 };
 use super::run_loop::{refuse_existing, resume_plan};
+use super::shared::{adopt_base, check_model_section, peft_json, BaseStart};
+pub use super::shared::{list_robots, parse_task, robot_name};
 use crate::device::{Backend, DeviceArg};
-use crate::model::{ActorCritic, Task};
+use crate::model::ActorCritic;
 use crate::peft::Method;
 use crate::rl::ppo::PpoState;
 use anyhow::{bail, Context, Result};
-use std::path::{Path, PathBuf};
-
-/// Robot files: a directory's `*.xml` (or its `xml/` subdirectory's, the
-/// shared UNIMAL layout), sorted by name, or the files themselves.
-pub fn list_robots(paths: &[PathBuf]) -> Result<Vec<PathBuf>> {
-    let mut out = Vec::new();
-    for p in paths {
-        if p.is_dir() {
-            let dir = if p.join("xml").is_dir() {
-                p.join("xml")
-            } else {
-                p.clone()
-            };
-            let mut v: Vec<PathBuf> = std::fs::read_dir(&dir)
-                .with_context(|| format!("reading robot directory {}", dir.display()))?
-                .flatten()
-                .map(|e| e.path())
-                .filter(|f| f.extension().is_some_and(|x| x == "xml"))
-                .collect();
-            v.sort();
-            if v.is_empty() {
-                bail!("robot directory {} holds no .xml files", dir.display());
-            }
-            out.extend(v);
-        } else if p.is_file() {
-            out.push(p.clone());
-        } else {
-            bail!("robot path {} does not exist", p.display());
-        }
-    }
-    Ok(out
-        .into_iter()
-        .map(|p| std::fs::canonicalize(&p).unwrap_or(p))
-        .collect())
-}
-
-pub fn robot_name(p: &Path) -> String {
-    p.file_stem()
-        .map(|s| s.to_string_lossy().to_string())
-        .unwrap_or_else(|| p.display().to_string())
-}
-
-pub fn parse_task(s: &str) -> Result<Task> {
-    match s {
-        "flat" => Ok(Task::Flat),
-        "variable" => Ok(Task::Variable),
-        "obstacle" => Ok(Task::Obstacle),
-        _ => bail!("unknown task {s:?} (flat | variable | obstacle)"),
-    }
-}
+use std::path::PathBuf;
 
 pub struct PretrainOptions {
     /// Required for a new run; a resumed run uses RUN/config.toml.
@@ -166,9 +119,8 @@ fn plan(o: &PretrainOptions, layout: &RunLayout) -> Result<Plan> {
 }
 
 pub fn pretrain<F: EnvFactory>(o: &PretrainOptions, factory: &F) -> Result<PretrainSummary> {
-    use super::finetune::BaseStart;
     let layout = RunLayout::new(&o.out);
-    let from_base = o.base.is_some() || (o.resume && super::finetune::peft_json(&layout).exists());
+    let from_base = o.base.is_some() || (o.resume && peft_json(&layout).exists());
     if !from_base {
         let p = plan(o, &layout)?;
         return super::run_loop::run_on_device(
@@ -183,14 +135,14 @@ pub fn pretrain<F: EnvFactory>(o: &PretrainOptions, factory: &F) -> Result<Pretr
     let mut p = plan(o, &layout)?;
     let start = match &o.base {
         Some((base, method, options)) if !o.resume => {
-            let ck = super::checkpoint::Checkpoint::load(base)?;
+            let ck = crate::model::checkpoint::Checkpoint::load(base)?;
             let mc = crate::model::actor_critic::infer_config(&ck)?;
             if let Some(cfg_path) = &o.config {
                 let text = std::fs::read_to_string(cfg_path)
                     .with_context(|| format!("reading {}", cfg_path.display()))?;
-                super::finetune::check_model_section(&text, &cfg_path.display().to_string(), &mc)?;
+                check_model_section(&text, &cfg_path.display().to_string(), &mc)?;
             }
-            super::finetune::adopt_base(&mut p.cfg, &mc);
+            adopt_base(&mut p.cfg, &mc);
             p.cfg.validate()?;
             let spec = options.resolve(*method, mc.layers)?;
             // e2e continues the base; scratch and zero-shot have nothing of it to train

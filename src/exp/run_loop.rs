@@ -31,17 +31,17 @@
 //! `run.keep_every = E` also keeps every iteration checkpoint whose
 //! iteration is a multiple of E (a scaling curve's snapshots).
 
-use super::checkpoint::Checkpoint;
 use super::config::{Config, PhysicsConfig};
 use super::metrics::{MetricsLog, MetricsRow};
 use super::robot_record;
 use crate::device::Backend;
+use crate::model::checkpoint::Checkpoint;
 use crate::model::ActorCritic;
 use crate::rl::device_policy::DevicePolicy;
+pub use crate::rl::env_api::EnvFactory;
 use crate::rl::env_api::{ObsBatch, VecEnvApi};
 use crate::rl::ppo::{IterStats, Ppo, PpoState};
 use crate::rl::state_io;
-use crate::sim::physics_params::PhysicsParams;
 use crate::util::atomic::write_atomic;
 use crate::util::run_lock::{RunLock, LOCK_FILE};
 use crate::util::signals::{self, Stopped};
@@ -53,19 +53,6 @@ pub const META_CONFIG: &str = "morphadapt.config";
 pub const META_ROBOTS: &str = "morphadapt.robots";
 pub const META_TASK: &str = "morphadapt.task";
 pub const META_ITERATION: &str = "morphadapt.iteration";
-
-/// Builds the vectorised environment a run trains or evaluates on.
-pub trait EnvFactory {
-    type Env: VecEnvApi;
-    fn make(
-        &self,
-        robots: &[PathBuf],
-        task: &str,
-        num_envs: usize,
-        seed: u64,
-        physics: &PhysicsParams,
-    ) -> Result<Self::Env>;
-}
 
 /// Where a run keeps its files.
 #[derive(Clone, Debug)]

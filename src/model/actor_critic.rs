@@ -39,13 +39,13 @@
 //! limbs differs and is masked out of logp); no dropout anywhere (Metamorph's
 //! PositionalEncoding keeps a hard-coded p = 0.1 in training mode).
 
+use super::checkpoint::{Checkpoint, HostTensor};
 use super::config::ModelConfig;
 use super::init;
 use super::params::{Grads, ParamId, ParamStore};
 use super::transformer::{NetInput, NetSaved, TransformerNet};
 use crate::device::backend::{AdamConfig, AdamSlot, PpoBatch, PpoLossConfig};
 use crate::device::{Backend, TensorLike};
-use crate::exp::checkpoint::{Checkpoint, HostTensor};
 use anyhow::{bail, Context, Result};
 use std::marker::PhantomData;
 use std::path::Path;

@@ -1,7 +1,9 @@
 //! The Metamorph actor-critic: limb embedding, pre-LN encoder layers, decoders,
-//! named parameters.
+//! named parameters, and the safetensors checkpoint that holds them.
 
 pub mod actor_critic;
+pub mod checkpoint;
+pub mod checkpoint_header;
 pub mod config;
 pub mod decoder;
 pub mod embedding;

@@ -7,12 +7,13 @@
 
 use super::apply::{self, in_module};
 use super::file_method;
+pub use super::file_method::PeftType;
 use super::lora::group_targets;
 use super::net::Net;
 use super::spec::{AdapterKind, Critic, EmbedPart, LoraGroup, Method, MethodSpec, PrefixInit};
 use crate::device::Backend;
-use crate::exp::checkpoint::{Checkpoint, HostTensor};
 use crate::model::actor_critic::is_peft_tensor;
+use crate::model::checkpoint::{Checkpoint, HostTensor};
 use crate::model::lora::LoraTarget;
 use crate::model::ActorCritic;
 use anyhow::{bail, Context, Result};
@@ -23,15 +24,6 @@ pub const CONFIG_FILE: &str = "adapter_config.json";
 pub const MODEL_FILE: &str = "adapter_model.safetensors";
 /// The tensor-name prefix peft gives a wrapped model.
 pub const TENSOR_PREFIX: &str = "base_model.model.";
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
-pub enum PeftType {
-    Lora,
-    PrefixTuning,
-    InputAdapter,
-    Direct,
-}
 
 /// `adapter_config.json`. Keys of other peft types are absent.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -6,7 +6,7 @@ use super::net::{Net, NETS};
 use super::spec::{Critic, EmbedPart, Method, MethodSpec};
 use super::{decoder, embedding, full, input_adapter, layers, lora, prefix};
 use crate::device::Backend;
-use crate::exp::checkpoint::Checkpoint;
+use crate::model::checkpoint::Checkpoint;
 use crate::model::init;
 use crate::model::ActorCritic;
 use anyhow::{bail, Result};

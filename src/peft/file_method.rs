@@ -3,11 +3,21 @@
 //! `method` key, so a file written by another tool in peft's layout loads
 //! without one; where the key is present it must agree with what this reads.
 
-use super::adapter_file::PeftType;
 use super::net::{Net, NETS};
 use super::spec::Method;
 use anyhow::{bail, Result};
+use serde::{Deserialize, Serialize};
 use std::path::Path;
+
+/// `peft_type` of `adapter_config.json` (`adapter_file`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "SCREAMING_SNAKE_CASE")]
+pub enum PeftType {
+    Lora,
+    PrefixTuning,
+    InputAdapter,
+    Direct,
+}
 
 /// The method of a file whose `method` key is absent (`path`: its config,
 /// for the errors).

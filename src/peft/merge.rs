@@ -3,7 +3,7 @@
 //! adapters change the computation itself and cannot be folded.
 
 use super::adapter_file::{AdapterDir, PeftType};
-use crate::exp::checkpoint::{Checkpoint, HostTensor};
+use crate::model::checkpoint::{Checkpoint, HostTensor};
 use crate::model::lora::{lora_scale, LoraTarget};
 use anyhow::{bail, Context, Result};
 use std::path::Path;

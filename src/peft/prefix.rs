@@ -8,7 +8,7 @@
 use super::net::Net;
 use super::spec::{MethodSpec, PrefixInit};
 use crate::device::Backend;
-use crate::exp::checkpoint::Checkpoint;
+use crate::model::checkpoint::Checkpoint;
 use crate::model::init::{self, InitRng};
 use crate::model::prefix::{prefix_gate_name, prefix_name, PrefixTokens};
 use crate::model::ActorCritic;

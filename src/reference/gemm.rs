@@ -349,19 +349,9 @@ fn use_skinny<F: Float>(ta: bool, tb: bool, m: usize, n: usize) -> bool {
     }
 }
 
-/// Which f32 GEMM this CPU computes with: our AVX-512F kernels, or
-/// matrixmultiply's. The two sum in different orders, so runs on CPUs of
-/// the two kinds differ in the last bits and then diverge: results record
-/// it beside the device.
-pub fn cpu_path() -> &'static str {
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            return "AVX-512F GEMM";
-        }
-    }
-    "matrixmultiply GEMM"
-}
+/// Which f32 GEMM this CPU computes with (named by `device`, which says it
+/// beside the cpu device; the choice is `use_avx512`'s and `use_skinny`'s).
+pub use crate::device::select::cpu_path;
 
 /// Whether this call takes the AVX-512 path: f32, the CPU has AVX-512F, the
 /// output is at least one full micro-tile wide and tall, and A is not stored

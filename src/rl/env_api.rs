@@ -1,9 +1,12 @@
 //! What PPO needs from a vectorised environment and from a policy on a
 //! device: two narrow traits, implemented for the real `VecEnv` and
 //! `ActorCritic` in `physics_env.rs` and `device_policy.rs`, and by toy
-//! stand-ins in tests.
+//! stand-ins in tests; and `EnvFactory`, which builds the environment a run
+//! trains or evaluates on (`physics_env.rs`, `toy_env.rs`).
 
+use crate::sim::physics_params::PhysicsParams;
 use anyhow::Result;
+use std::path::PathBuf;
 
 /// A batch of observations, host side, each field `[n, width]` row-major.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -84,6 +87,19 @@ pub trait VecEnvApi {
     fn load_state(&mut self, _bytes: &[u8]) -> Result<()> {
         anyhow::bail!("this environment cannot restore a saved state")
     }
+}
+
+/// Builds the vectorised environment a run trains or evaluates on.
+pub trait EnvFactory {
+    type Env: VecEnvApi;
+    fn make(
+        &self,
+        robots: &[PathBuf],
+        task: &str,
+        num_envs: usize,
+        seed: u64,
+        physics: &PhysicsParams,
+    ) -> Result<Self::Env>;
 }
 
 /// PPO loss scalars of one minibatch.

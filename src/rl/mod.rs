@@ -1,4 +1,5 @@
-//! Rollouts, GAE, normalisers, PPO.
+//! Rollouts, GAE, normalisers, PPO and its config section; the
+//! environments a run builds (`EnvFactory`).
 
 pub mod device_policy;
 pub mod env_api;
@@ -6,6 +7,7 @@ pub mod gae;
 pub mod normalizer;
 pub mod physics_env;
 pub mod ppo;
+pub mod ppo_config;
 pub mod robot_sampler;
 pub mod rollout;
 pub mod schedule;

@@ -2,8 +2,7 @@
 //! batch buffers out and keeps only the final observations PPO bootstraps
 //! from (truncated, not terminated, episodes).
 
-use super::env_api::{Episode, ObsBatch, StepOut, VecEnvApi};
-use crate::exp::pretrain::EnvFactory;
+use super::env_api::{EnvFactory, Episode, ObsBatch, StepOut, VecEnvApi};
 use crate::sim::physics_params::PhysicsParams;
 use crate::sim::task::TaskKind;
 use crate::sim::vec_env::VecEnv;

@@ -14,11 +14,11 @@
 
 use super::env_api::{Episode, LossScalars, ObsBatch, PolicyApi, StepConfig, VecEnvApi};
 use super::normalizer::{ObsNormalizer, RewardNormalizer};
+use super::ppo_config::PpoConfig;
 use super::robot_sampler::RobotSampler;
 use super::rollout::{RolloutBuffer, StepRecord, Widths};
 use super::schedule::LrSchedule;
 use crate::device::backend::{AdamConfig, PpoLossConfig};
-use crate::exp::config::PpoConfig;
 use anyhow::{bail, ensure, Result};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -417,8 +417,8 @@ impl<E: VecEnvApi, P: PolicyApi> Ppo<E, P> {
 mod tests {
     use super::*;
 
-    use crate::exp::config::{tests_support::TINY, Config};
     use crate::rl::env_api::{StepOut, VecEnvApi};
+    use crate::rl::ppo_config::tests_support::tiny;
     use crate::rl::rollout::Samples;
 
     /// Env 0 is cut by the time limit at every step, env 1 fails at every
@@ -476,7 +476,7 @@ mod tests {
 
     #[test]
     fn truncation_bootstraps_and_termination_does_not() {
-        let mut cfg = Config::parse(TINY, "tiny").unwrap().ppo;
+        let mut cfg = tiny();
         cfg.normalize_reward = false;
         let state = PpoState::new(&cfg, 624, 1);
         let mut ppo = Ppo::new(cfg.clone(), 1, 2, EndsEveryStep, ConstValue, state).unwrap();
@@ -495,7 +495,7 @@ mod tests {
 
     #[test]
     fn the_alive_bonus_goes_to_steps_that_do_not_fall() {
-        let mut cfg = Config::parse(TINY, "tiny").unwrap().ppo;
+        let mut cfg = tiny();
         cfg.normalize_reward = false;
         cfg.alive_bonus = 0.25;
         let state = PpoState::new(&cfg, 624, 1);
@@ -533,7 +533,7 @@ mod tests {
 
     #[test]
     fn kl_above_target_stops_the_update_before_its_step() {
-        let cfg = Config::parse(TINY, "tiny").unwrap().ppo; // target_kl 0.2
+        let cfg = tiny(); // target_kl 0.2
         let state = PpoState::new(&cfg, 624, 1);
         let mut ppo = Ppo::new(cfg, 1, 2, EndsEveryStep, Drifting(0), state).unwrap();
         let s = ppo.iteration().unwrap();
@@ -587,7 +587,7 @@ mod tests {
         huge_at: std::ops::Range<usize>,
     ) -> Ppo<HugeReward, Real<'_>> {
         use crate::model::{ActorCritic, ModelConfig, Task};
-        let mut cfg = Config::parse(TINY, "tiny").unwrap().ppo;
+        let mut cfg = tiny();
         cfg.normalize_reward = false;
         cfg.target_kl = 0.0; // every minibatch is stepped or skipped
         cfg.epochs = epochs;

@@ -18,7 +18,7 @@ use super::env_api::ObsBatch;
 use super::normalizer::{ObsNormalizer, RewardNormalizer, RunningMeanStd};
 use super::ppo::PpoState;
 use super::robot_sampler::RobotSampler;
-use crate::exp::checkpoint::{Checkpoint, HostTensor};
+use crate::model::checkpoint::{Checkpoint, HostTensor};
 use anyhow::{bail, Context, Result};
 use serde::{Deserialize, Serialize};
 
@@ -184,18 +184,16 @@ pub fn load_state(ck: &Checkpoint) -> Result<PpoState> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::exp::config::Config;
+    use crate::rl::ppo_config::tests_support::tiny;
 
     #[test]
     fn state_round_trips_exactly_through_a_file() {
-        let cfg = Config::parse(crate::exp::config::tests_support::TINY, "tiny").unwrap();
-        let mut s = PpoState::new(&cfg.ppo, 4, 3);
+        let ppo = tiny();
+        let mut s = PpoState::new(&ppo, 4, 3);
         let mut b = vec![0.1f32, 0.2, 0.3, 0.4, 1.7, -2.2, 0.9, 3.1];
         s.obs_norm.update_and_normalize(&mut b);
-        s.rew_norm.step(
-            &mut vec![0.3; cfg.ppo.num_envs],
-            &vec![false; cfg.ppo.num_envs],
-        );
+        s.rew_norm
+            .step(&mut vec![0.3; ppo.num_envs], &vec![false; ppo.num_envs]);
         s.sampler.record_episode(2, 17);
         s.iteration = 5;
         let mut ck = Checkpoint::new();

@@ -229,7 +229,7 @@ pub struct ToyFactory {
     pub episode_steps: usize,
 }
 
-impl crate::exp::pretrain::EnvFactory for ToyFactory {
+impl super::env_api::EnvFactory for ToyFactory {
     type Env = ToyEnv;
     fn make(
         &self,

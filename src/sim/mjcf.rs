@@ -9,7 +9,7 @@
 
 use super::layout::{JOINTS_PER_LIMB, MAX_LIMBS};
 use super::mjcf_limits::{self as limits, Given, Pair};
-use super::mjcf_unused;
+use super::mjcf_unused::{self, here};
 use super::morphology::{
     add3, normvec, quat_mul, rotate, sub3, z_to_vec_quat, Body, Geom, GeomKind, Joint, Morphology,
     MJ_EPS,
@@ -207,19 +207,6 @@ pub fn joint_limit_params(text: &str, file: &str) -> Result<Vec<JointLimitParams
         Ok(out)
     };
     go().with_context(|| format!("robot file {file}"))
-}
-
-/// `<body name="limb/3"> (line 12)`: how errors point at an element.
-pub(super) fn here(node: Node) -> String {
-    let pos = node.document().text_pos_at(node.range().start);
-    match node.attribute("name") {
-        Some(n) => format!(
-            "<{} name=\"{n}\"> (line {})",
-            node.tag_name().name(),
-            pos.row
-        ),
-        None => format!("<{}> (line {})", node.tag_name().name(), pos.row),
-    }
 }
 
 pub(super) fn numbers(node: Node, attr: &str, s: &str, min: usize, max: usize) -> Result<Vec<f64>> {

@@ -7,10 +7,23 @@
 //! cover what UNIMAL files carry, measured on MuJoCo 4.0.1
 //! (`scripts/mjcf_differential_mujoco.py`).
 
-use super::mjcf::here;
 use super::morphology::{normvec, MJ_EPS};
 use anyhow::{bail, Result};
 use roxmltree::Node;
+
+/// `<body name="limb/3"> (line 12)`: how errors point at an element
+/// (here and in `mjcf`).
+pub(super) fn here(node: Node) -> String {
+    let pos = node.document().text_pos_at(node.range().start);
+    match node.attribute("name") {
+        Some(n) => format!(
+            "<{} name=\"{n}\"> (line {})",
+            node.tag_name().name(),
+            pos.row
+        ),
+        None => format!("<{}> (line {})", node.tag_name().name(), pos.row),
+    }
+}
 
 /// Attributes that hold names or keywords, never numbers.
 const TEXT_ATTRS: &[&str] = &[

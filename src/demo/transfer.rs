@@ -6,9 +6,10 @@
 //! with the same step budget. The runs are a one-seed sweep (plan, pool,
 //! report), so they resume and report like any sweep.
 
-use super::demo::viable_robots;
-use super::demo_targets::{Targets, E2E, ZERO_SHOT};
-use super::metrics::read_rows;
+pub use super::targets::Row;
+use super::targets::{Targets, E2E, ZERO_SHOT};
+use crate::exp::metrics::read_rows;
+use crate::exp::quick::viable_robots;
 use crate::model::actor_critic::infer_config;
 use crate::sweep::plan::{write_plan, Plan, PlanRun};
 use crate::sweep::pool::run_pool;
@@ -46,17 +47,6 @@ pub struct TransferOptions {
     /// Default: DEMO_SEED.
     pub seed: Option<u64>,
     pub jobs: usize,
-}
-
-/// One line of the demo's table (and of `--json`'s `rows`).
-#[derive(Clone, Debug, Serialize)]
-pub struct Row {
-    pub method: String,
-    pub trainable_params: u64,
-    pub trainable_ratio: f64,
-    pub return_mean: f64,
-    pub return_std: f64,
-    pub wall_s: f64,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -217,7 +207,7 @@ pub fn transfer(o: &TransferOptions) -> Result<TransferResult> {
             None => shipped_base()?,
         };
         let base = canonical(&base, "base")?;
-        let ck = super::checkpoint::Checkpoint::load(&base)?;
+        let ck = crate::model::checkpoint::Checkpoint::load(&base)?;
         let mc = infer_config(&ck).with_context(|| format!("base {}", base.display()))?;
         if dir.exists() && std::fs::read_dir(&dir).map_or(true, |mut d| d.next().is_some()) {
             bail!(
@@ -274,7 +264,7 @@ pub fn transfer(o: &TransferOptions) -> Result<TransferResult> {
             let base = resolved(&plan.runs[0].base);
             check_pick_up(&dir, &plan.runs[0], &base, &robot, o)?;
             let base = canonical(&base, "base")?;
-            let ck = super::checkpoint::Checkpoint::load(&base)?;
+            let ck = crate::model::checkpoint::Checkpoint::load(&base)?;
             let mc = infer_config(&ck).with_context(|| format!("base {}", base.display()))?;
             (base, mc)
         }

@@ -4,8 +4,18 @@
 //! whole demo within 15 minutes. `scripts/demo_targets.py` applies the same
 //! rules to many `demo --json` outputs.
 
-use super::demo_transfer::Row;
 use serde::Serialize;
+
+/// One line of the demo's table (and of `--json`'s `rows`).
+#[derive(Clone, Debug, Serialize)]
+pub struct Row {
+    pub method: String,
+    pub trainable_params: u64,
+    pub trainable_ratio: f64,
+    pub return_mean: f64,
+    pub return_std: f64,
+    pub wall_s: f64,
+}
 
 pub const ZERO_SHOT: &str = "Zero Shot";
 pub const E2E: &str = "Full Model (e2e)";
