@@ -746,27 +746,6 @@ fn scanner_reads_paths_as_rust_does() {
     assert_eq!(got, ["z::w", "z::v::q", "z::y", "z::u::f"]);
 }
 
-/// `cargo test --test module_graph -- --ignored --nocapture print_graphs`:
-/// the edges, each with one place that makes it.
-#[test]
-#[ignore]
-fn print_graphs() {
-    let g = graphs(&root());
-    for (m, to) in &g.modules {
-        println!(
-            "{m} -> {}",
-            to.keys().cloned().collect::<Vec<_>>().join(", ")
-        );
-    }
-    for (m, fg) in &g.files {
-        for (f, to) in fg {
-            for (t, at) in to {
-                println!("  {m}/{f} -> {m}/{t}   ({at})");
-            }
-        }
-    }
-}
-
 /// A loop through a `mod.rs` re-export, and one between modules through a
 /// test block, are found in a made-up tree.
 #[test]
