@@ -9,8 +9,8 @@
 
 mod run_common;
 use morphadapt::model::actor_critic::infer_config;
-use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
-use run_common::Tiny;
+use morphadapt::model::checkpoint::Checkpoint;
+use run_common::{save_obs, Tiny};
 use std::collections::BTreeMap;
 use std::ffi::OsString;
 use std::path::{Path, PathBuf};
@@ -81,31 +81,13 @@ fn fixtures() -> &'static Fixtures {
         );
         let cfg = infer_config(&Checkpoint::load(&policy).unwrap()).unwrap();
         let bsz = 2;
-        let mut obs = Checkpoint::new();
         let mut om = vec![0.0; bsz * cfg.max_limbs];
         om[3..cfg.max_limbs].iter_mut().for_each(|v| *v = 1.0);
-        obs.insert_tensor(
-            "proprioceptive",
-            HostTensor::new(
-                vec![bsz, cfg.proprio_dim()],
-                (0..bsz * cfg.proprio_dim())
-                    .map(|i| (i % 5) as f32 * 0.1)
-                    .collect(),
-            ),
-        );
-        obs.insert_tensor(
-            "obs_padding_mask",
-            HostTensor::new(vec![bsz, cfg.max_limbs], om),
-        );
-        obs.insert_tensor(
-            "act_padding_mask",
-            HostTensor::new(
-                vec![bsz, cfg.num_actions()],
-                vec![0.0; bsz * cfg.num_actions()],
-            ),
-        );
+        let proprio = (0..bsz * cfg.proprio_dim())
+            .map(|i| (i % 5) as f32 * 0.1)
+            .collect();
         let obs_path = dir.join("obs.safetensors");
-        obs.save(&obs_path).unwrap();
+        save_obs(&obs_path, &cfg, bsz, proprio, om);
         std::fs::write(dir.join("tiny.toml"), tiny()).unwrap();
         let run = dir.join("run");
         run_ok(
@@ -1088,20 +1070,7 @@ fn bad_robot_files() {
     let bad = s(&std::fs::canonicalize(robots.join("b.xml")).unwrap());
     cases.push(Case {
         name: "pretrain on a bad robot",
-        args: [
-            "pretrain",
-            "--device",
-            "cpu",
-            "--config",
-            &s(&cfg),
-            "--robots",
-            &s(&robots),
-            "--out",
-            &s(&d.join("run")),
-        ]
-        .iter()
-        .map(OsString::from)
-        .collect(),
+        args: pretrain_args(&cfg, &robots, &d.join("run")),
         expect: vec![bad, "is empty".into()],
     });
     // a robot MuJoCo refuses for its ctrlrange alone: the run is never created
@@ -1112,20 +1081,7 @@ fn bad_robot_files() {
     let bad2 = s(&std::fs::canonicalize(robots2.join("b.xml")).unwrap());
     cases.push(Case {
         name: "pretrain on a robot with ctrlrange lo > hi",
-        args: [
-            "pretrain",
-            "--device",
-            "cpu",
-            "--config",
-            &s(&cfg),
-            "--robots",
-            &s(&robots2),
-            "--out",
-            &s(&d.join("run-ctrl")),
-        ]
-        .iter()
-        .map(OsString::from)
-        .collect(),
+        args: pretrain_args(&cfg, &robots2, &d.join("run-ctrl")),
         expect: vec![bad2, "motor ctrlrange [1, -1] is empty".into()],
     });
     let fx = fixtures();
@@ -1155,6 +1111,24 @@ fn bad_robot_files() {
 
 // ------------------------------------------------------------ configs
 
+/// `pretrain --device cpu --config CFG --robots ROBOTS --out OUT`.
+fn pretrain_args(cfg: &Path, robots: &Path, out: &Path) -> Vec<OsString> {
+    [
+        "pretrain",
+        "--device",
+        "cpu",
+        "--config",
+        &s(cfg),
+        "--robots",
+        &s(robots),
+        "--out",
+        &s(out),
+    ]
+    .iter()
+    .map(OsString::from)
+    .collect()
+}
+
 fn pretrain_cfg(name: &'static str, d: &Path, toml: &str, expect: &[&str]) -> Case {
     let fx = fixtures();
     let cfg = d.join(format!("{}.toml", name.replace([' ', '/', '>', '×'], "_")));
@@ -1163,20 +1137,7 @@ fn pretrain_cfg(name: &'static str, d: &Path, toml: &str, expect: &[&str]) -> Ca
     e.extend(expect.iter().map(|x| x.to_string()));
     Case {
         name,
-        args: [
-            "pretrain",
-            "--device",
-            "cpu",
-            "--config",
-            &s(&cfg),
-            "--robots",
-            &s(&fx.robots),
-            "--out",
-            &s(&d.join("run")),
-        ]
-        .iter()
-        .map(OsString::from)
-        .collect(),
+        args: pretrain_args(&cfg, &fx.robots, &d.join("run")),
         expect: e,
     }
 }

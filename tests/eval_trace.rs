@@ -4,14 +4,14 @@
 
 mod run_common;
 use morphadapt::device::DeviceArg;
-use morphadapt::exp::eval::{eval, EvalOptions};
-use morphadapt::exp::pretrain::{pretrain, PretrainOptions};
+use morphadapt::exp::eval::eval;
+use morphadapt::exp::pretrain::pretrain;
 use morphadapt::exp::trace::{trace, TraceOptions};
 use morphadapt::rl::physics_env::PhysicsFactory;
 use morphadapt::sim::layout::OBS_DIM;
 use morphadapt::sim::task::TaskKind;
 use morphadapt::sim::vec_env::VecEnv;
-use run_common::Tiny;
+use run_common::{eval_opts, pretrain_opts, Tiny};
 
 /// The tiny run this file's tests train.
 fn tiny() -> String {
@@ -35,24 +35,7 @@ fn trace_records_the_evaluated_episode() {
     morphadapt::sim::generate::write_random(2, 11, &d.join("robots")).unwrap();
     std::fs::write(d.join("cfg.toml"), tiny()).unwrap();
     let run = d.join("run");
-    pretrain(
-        &PretrainOptions {
-            config: Some(d.join("cfg.toml")),
-            robots: Some(d.join("robots")),
-            out: run.clone(),
-            device: DeviceArg::Cpu,
-            iterations: None,
-            seed: None,
-            checkpoint_every: None,
-            keep_checkpoints: None,
-            resume: false,
-            progress: false,
-            physics: Default::default(),
-            base: None,
-        },
-        &PhysicsFactory,
-    )
-    .unwrap();
+    pretrain(&pretrain_opts(&d, &run), &PhysicsFactory).unwrap();
     let out = d.join("trace.json");
     let eps = trace(&TraceOptions {
         checkpoint: run.clone(),
@@ -69,21 +52,7 @@ fn trace_records_the_evaluated_episode() {
     assert_eq!(on_disk.as_array().unwrap().len(), 2);
 
     // eval with one episode per robot and the same seed plays the same episodes
-    let rep = eval(
-        &EvalOptions {
-            checkpoint: run.clone(),
-            robots: vec![],
-            task: None,
-            episodes: 1,
-            device: DeviceArg::Cpu,
-            seed: 5,
-            adapter: None,
-            sampled: false,
-            physics: Default::default(),
-        },
-        &PhysicsFactory,
-    )
-    .unwrap();
+    let rep = eval(&eval_opts(&run, 1, 5), &PhysicsFactory).unwrap();
     for (e, r) in eps.iter().zip(&rep.robots) {
         assert_eq!(e.robot, r.robot);
         assert!(

@@ -4,12 +4,12 @@
 //! task, zero-shot, refusals, and pretraining from a base (prefix tokens,
 //! or the whole base continued).
 
+mod run_common;
 use morphadapt::model::checkpoint::Checkpoint;
-use morphadapt::model::{ActorCritic, ModelConfig, Task};
-use morphadapt::reference::CpuBackend;
+use morphadapt::model::Task;
 use morphadapt::sim::generate;
+use run_common::{morphadapt, s, small_base, standing_robot, succeed};
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("morphadapt-ft-{name}-{}", std::process::id()));
@@ -20,31 +20,7 @@ fn scratch(name: &str) -> PathBuf {
 
 /// A small base (d 16, 2 layers) for `task`, saved as a checkpoint.
 fn base(dir: &Path, task: Task, seed: u64) -> PathBuf {
-    let b = CpuBackend::new();
-    let hf = morphadapt::sim::task::TaskKind::parse(&format!("{task:?}").to_lowercase())
-        .unwrap()
-        .hfield_dim();
-    let mut cfg = ModelConfig {
-        d_model: 16,
-        layers: 2,
-        heads: 2,
-        ff: 32,
-        std: 0.4,
-        ..ModelConfig::default()
-    };
-    cfg.set_task(task, hf).unwrap();
-    let m = ActorCritic::new(&b, cfg, seed).unwrap();
-    let p = dir.join(format!("base-{task:?}.safetensors"));
-    m.save(&b, &p).unwrap();
-    p
-}
-
-/// A generated robot that stands (the demo's generated pick 47).
-fn robot(dir: &Path) -> PathBuf {
-    let g = generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED).unwrap();
-    generate::write_all(&[g], &dir.join("robot"))
-        .unwrap()
-        .remove(0)
+    small_base(&dir.join(format!("base-{task:?}.safetensors")), task, seed)
 }
 
 /// Two generated robots that stand (the demo's picks 47 and 161), in DIR/robots.
@@ -74,20 +50,8 @@ fn config(dir: &Path, task: &str) -> PathBuf {
     p
 }
 
-fn morphadapt(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_morphadapt"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 fn ok(args: &[&str]) -> String {
-    let o = morphadapt(args);
-    assert!(
-        o.status.success(),
-        "morphadapt {args:?} failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
+    let o = succeed(args);
     format!(
         "{}{}",
         String::from_utf8_lossy(&o.stdout),
@@ -99,16 +63,12 @@ fn json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
 }
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
 #[test]
 fn lora_finetune_writes_its_run_and_keeps_the_base_bits() {
     let d = scratch("lora");
     let base = base(&d, Task::Flat, 1);
     let base_bytes = std::fs::read(&base).unwrap();
-    let (robot, cfg, run) = (robot(&d), config(&d, "flat"), d.join("run"));
+    let (robot, cfg, run) = (standing_robot(&d), config(&d, "flat"), d.join("run"));
     let out = ok(&[
         "finetune",
         "--base",
@@ -256,7 +216,7 @@ fn lora_finetune_writes_its_run_and_keeps_the_base_bits() {
 fn resume_after_a_crash_reproduces_the_uninterrupted_run() {
     let d = scratch("resume");
     let base = base(&d, Task::Flat, 2);
-    let (robot, cfg) = (robot(&d), config(&d, "flat"));
+    let (robot, cfg) = (standing_robot(&d), config(&d, "flat"));
     let full = d.join("full");
     let args = |out: &Path| {
         vec![
@@ -351,7 +311,7 @@ fn copy_dir(from: &Path, to: &Path) {
 fn finetune_on_variable_terrain_trains_the_decoder_and_heightfield_encoder() {
     let d = scratch("variable");
     let base = base(&d, Task::Variable, 3);
-    let (robot, cfg, run) = (robot(&d), config(&d, "variable"), d.join("run"));
+    let (robot, cfg, run) = (standing_robot(&d), config(&d, "variable"), d.join("run"));
     ok(&[
         "finetune",
         "--base",
@@ -393,7 +353,7 @@ fn finetune_on_variable_terrain_trains_the_decoder_and_heightfield_encoder() {
 fn zero_shot_records_the_base_and_trains_nothing() {
     let d = scratch("zero");
     let base = base(&d, Task::Flat, 4);
-    let (robot, run) = (robot(&d), d.join("run"));
+    let (robot, run) = (standing_robot(&d), d.join("run"));
     ok(&[
         "finetune",
         "--base",
@@ -440,7 +400,7 @@ fn zero_shot_records_the_base_and_trains_nothing() {
 fn bad_method_options_and_models_are_refused() {
     let d = scratch("bad");
     let base = base(&d, Task::Flat, 5);
-    let (robot, run) = (robot(&d), d.join("run"));
+    let (robot, run) = (standing_robot(&d), d.join("run"));
     let cases: Vec<(Vec<&str>, &str)> = vec![
         (vec!["--method", "decoder", "--rank", "4"], "--rank"),
         (vec!["--method", "layers", "--layers", "7"], "layer 7"),
@@ -671,7 +631,7 @@ fn a_base_continues_over_robots_end_to_end() {
         "--base",
         s(&continued),
         "--robot",
-        s(&robot(&d)),
+        s(&standing_robot(&d)),
         "--config",
         s(&cfg),
         "--method",

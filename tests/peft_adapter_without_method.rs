@@ -4,13 +4,12 @@
 //! same results as with it; a DIRECT file whose `modules_to_save` tells no
 //! one method is refused (exit 1, naming the file and the field).
 
+mod run_common;
 use morphadapt::model::actor_critic::infer_config;
 use morphadapt::model::checkpoint::{Checkpoint, HostTensor};
-use morphadapt::model::{ActorCritic, ModelConfig, Task};
-use morphadapt::reference::CpuBackend;
-use morphadapt::sim::generate;
+use morphadapt::model::Task;
+use run_common::{finetune_args, morphadapt, s, save_obs, small_base, standing_robot, succeed};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
 fn scratch(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("morphadapt-nomethod-{name}-{}", std::process::id()));
@@ -19,25 +18,8 @@ fn scratch(name: &str) -> PathBuf {
     d
 }
 
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
-
-fn morphadapt(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_morphadapt"))
-        .args(args)
-        .output()
-        .unwrap()
-}
-
 fn ok(args: &[&str]) -> String {
-    let o = morphadapt(args);
-    assert!(
-        o.status.success(),
-        "morphadapt {args:?} failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).into_owned()
+    String::from_utf8_lossy(&succeed(args).stdout).into_owned()
 }
 
 /// A base (d 16, 2 layers, flat), a robot that stands, a one-iteration
@@ -52,25 +34,8 @@ struct Fixture {
 
 fn fixture(name: &str) -> Fixture {
     let dir = scratch(name);
-    let b = CpuBackend::new();
-    let mut cfg = ModelConfig {
-        d_model: 16,
-        layers: 2,
-        heads: 2,
-        ff: 32,
-        std: 0.4,
-        ..ModelConfig::default()
-    };
-    cfg.set_task(Task::Flat, 0).unwrap();
-    let base = dir.join("base.safetensors");
-    ActorCritic::new(&b, cfg, 1)
-        .unwrap()
-        .save(&b, &base)
-        .unwrap();
-    let g = generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED).unwrap();
-    let robot = generate::write_all(&[g], &dir.join("robot"))
-        .unwrap()
-        .remove(0);
+    let base = small_base(&dir.join("base.safetensors"), Task::Flat, 1);
+    let robot = standing_robot(&dir);
     let config = dir.join("ft.toml");
     std::fs::write(
         &config,
@@ -81,33 +46,15 @@ fn fixture(name: &str) -> Fixture {
     .unwrap();
     let cfg = infer_config(&Checkpoint::load(&base).unwrap()).unwrap();
     let bsz = 3;
-    let mut obs = Checkpoint::new();
     let mut om = vec![1.0; bsz * cfg.max_limbs];
     for (i, row) in om.chunks_mut(cfg.max_limbs).enumerate() {
         row[..=i + 1].iter_mut().for_each(|v| *v = 0.0);
     }
-    obs.insert_tensor(
-        "proprioceptive",
-        HostTensor::new(
-            vec![bsz, cfg.proprio_dim()],
-            (0..bsz * cfg.proprio_dim())
-                .map(|i| ((i * 7) % 11) as f32 * 0.1 - 0.5)
-                .collect(),
-        ),
-    );
-    obs.insert_tensor(
-        "obs_padding_mask",
-        HostTensor::new(vec![bsz, cfg.max_limbs], om),
-    );
-    obs.insert_tensor(
-        "act_padding_mask",
-        HostTensor::new(
-            vec![bsz, cfg.num_actions()],
-            vec![0.0; bsz * cfg.num_actions()],
-        ),
-    );
+    let proprio = (0..bsz * cfg.proprio_dim())
+        .map(|i| ((i * 7) % 11) as f32 * 0.1 - 0.5)
+        .collect();
     let obs_path = dir.join("obs.safetensors");
-    obs.save(&obs_path).unwrap();
+    save_obs(&obs_path, &cfg, bsz, proprio, om);
     Fixture {
         dir,
         base,
@@ -117,10 +64,10 @@ fn fixture(name: &str) -> Fixture {
     }
 }
 
-/// `policy forward` on the fixture's observations: mu and val.
-fn forward(f: &Fixture, adapter: Option<&Path>, tag: &str) -> (HostTensor, HostTensor) {
-    let out = f.dir.join(format!("forward-{tag}.safetensors"));
-    let mut args = vec![
+/// `policy forward` of the fixture's base on its observations (more
+/// arguments to follow).
+fn forward_args(f: &Fixture) -> Vec<&str> {
+    vec![
         "policy",
         "forward",
         "--device",
@@ -129,20 +76,13 @@ fn forward(f: &Fixture, adapter: Option<&Path>, tag: &str) -> (HostTensor, HostT
         s(&f.base),
         "--obs",
         s(&f.obs),
-        "--out",
-        s(&out),
-    ];
-    if let Some(a) = adapter {
-        args.extend(["--adapter", s(a)]);
-    }
-    ok(&args);
-    let y = Checkpoint::load(&out).unwrap();
-    (y.get("mu").unwrap().clone(), y.get("val").unwrap().clone())
+    ]
 }
 
-/// `eval --json` of base + adapter on the fixture's robot.
-fn eval(f: &Fixture, adapter: &Path) -> serde_json::Value {
-    let out = ok(&[
+/// `eval` of base + adapter on the fixture's robot for `episodes` (more
+/// arguments to follow).
+fn eval_args<'a>(f: &'a Fixture, adapter: &'a Path, episodes: &'a str) -> Vec<&'a str> {
+    vec![
         "eval",
         "--checkpoint",
         s(&f.base),
@@ -153,11 +93,28 @@ fn eval(f: &Fixture, adapter: &Path) -> serde_json::Value {
         "--task",
         "flat",
         "--episodes",
-        "2",
-        "--json",
-        "--device",
-        "cpu",
-    ]);
+        episodes,
+    ]
+}
+
+/// `policy forward` on the fixture's observations: mu and val.
+fn forward(f: &Fixture, adapter: Option<&Path>, tag: &str) -> (HostTensor, HostTensor) {
+    let out = f.dir.join(format!("forward-{tag}.safetensors"));
+    let mut args = forward_args(f);
+    args.extend(["--out", s(&out)]);
+    if let Some(a) = adapter {
+        args.extend(["--adapter", s(a)]);
+    }
+    ok(&args);
+    let y = Checkpoint::load(&out).unwrap();
+    (y.get("mu").unwrap().clone(), y.get("val").unwrap().clone())
+}
+
+/// `eval --json` of base + adapter on the fixture's robot.
+fn eval(f: &Fixture, adapter: &Path) -> serde_json::Value {
+    let mut args = eval_args(f, adapter, "2");
+    args.extend(["--json", "--device", "cpu"]);
+    let out = ok(&args);
     serde_json::from_str(&out[out.find('{').unwrap()..]).unwrap()
 }
 
@@ -180,23 +137,8 @@ fn edit_config(dir: &Path, f: impl FnOnce(&mut serde_json::Map<String, serde_jso
 /// `finetune --method M OPTIONS` for one iteration; its final adapter.
 fn finetune(f: &Fixture, tag: &str, method: &str, options: &[&str]) -> PathBuf {
     let run = f.dir.join(format!("run-{tag}"));
-    let mut args = vec![
-        "finetune",
-        "--base",
-        s(&f.base),
-        "--robot",
-        s(&f.robot),
-        "--config",
-        s(&f.config),
-        "--method",
-        method,
-        "--out",
-        s(&run),
-        "--device",
-        "cpu",
-        "--eval-episodes",
-        "1",
-    ];
+    let mut args = finetune_args(&f.base, &f.robot, &f.config, method);
+    args.extend(["--out", s(&run), "--device", "cpu", "--eval-episodes", "1"]);
     args.extend(options);
     ok(&args);
     run.join("adapter/final")
@@ -328,37 +270,12 @@ fn direct_files_whose_modules_tell_no_method_are_refused() {
         copy_dir(&good, &dir);
         edit_config(&dir, |c| edit(c));
         let cfg = dir.join("adapter_config.json");
-        for args in [
-            vec![
-                "policy",
-                "forward",
-                "--device",
-                "cpu",
-                "--checkpoint",
-                s(&f.base),
-                "--obs",
-                s(&f.obs),
-                "--adapter",
-                s(&dir),
-                "--out",
-                s(&f.dir.join("never.safetensors")),
-            ],
-            vec![
-                "eval",
-                "--checkpoint",
-                s(&f.base),
-                "--adapter",
-                s(&dir),
-                "--robots",
-                s(&f.robot),
-                "--task",
-                "flat",
-                "--episodes",
-                "1",
-                "--device",
-                "cpu",
-            ],
-        ] {
+        let never = f.dir.join("never.safetensors");
+        let mut forward_bad = forward_args(&f);
+        forward_bad.extend(["--adapter", s(&dir), "--out", s(&never)]);
+        let mut eval_bad = eval_args(&f, &dir, "1");
+        eval_bad.extend(["--device", "cpu"]);
+        for args in [forward_bad, eval_bad] {
             let o = morphadapt(&args);
             let err = String::from_utf8_lossy(&o.stderr);
             assert_eq!(o.status.code(), Some(1), "{what} {}: {err}", args[0]);

@@ -4,12 +4,11 @@
 //! eval's JSON has one entry per robot.
 
 mod run_common;
-use morphadapt::device::DeviceArg;
-use morphadapt::exp::eval::{eval, EvalOptions};
+use morphadapt::exp::eval::eval;
 use morphadapt::exp::metrics::read_rows;
-use morphadapt::exp::pretrain::{pretrain, PretrainOptions, RunLayout};
+use morphadapt::exp::pretrain::{pretrain, RunLayout};
 use morphadapt::rl::physics_env::PhysicsFactory;
-use run_common::Tiny;
+use run_common::{eval_opts, pretrain_opts, Tiny};
 use std::path::{Path, PathBuf};
 
 /// The tiny run this file's tests train.
@@ -36,24 +35,7 @@ fn setup() -> PathBuf {
 }
 
 fn run(d: &Path, out: &str) -> Vec<morphadapt::exp::metrics::MetricsRow> {
-    pretrain(
-        &PretrainOptions {
-            config: Some(d.join("cfg.toml")),
-            robots: Some(d.join("robots")),
-            out: d.join(out),
-            device: DeviceArg::Cpu,
-            iterations: None,
-            seed: None,
-            checkpoint_every: None,
-            keep_checkpoints: None,
-            resume: false,
-            progress: false,
-            physics: Default::default(),
-            base: None,
-        },
-        &PhysicsFactory,
-    )
-    .unwrap();
+    pretrain(&pretrain_opts(d, &d.join(out)), &PhysicsFactory).unwrap();
     read_rows(&d.join(out).join("metrics.jsonl")).unwrap()
 }
 
@@ -74,21 +56,7 @@ fn tiny_physics_run_is_deterministic_and_evaluates() {
     };
     assert_eq!(strip(&a), strip(&b), "same seed, different rows");
 
-    let rep = eval(
-        &EvalOptions {
-            checkpoint: d.join("a"),
-            robots: vec![],
-            task: None,
-            episodes: 2,
-            device: DeviceArg::Cpu,
-            seed: 0,
-            adapter: None,
-            sampled: false,
-            physics: Default::default(),
-        },
-        &PhysicsFactory,
-    )
-    .unwrap();
+    let rep = eval(&eval_opts(&d.join("a"), 2, 0), &PhysicsFactory).unwrap();
     let v = serde_json::to_value(&rep).unwrap();
     let robots = v["robots"].as_array().unwrap();
     assert_eq!(robots.len(), 2);

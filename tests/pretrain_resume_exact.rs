@@ -9,8 +9,7 @@
 
 mod run_common;
 use anyhow::{bail, Result};
-use morphadapt::device::DeviceArg;
-use morphadapt::exp::eval::{eval, EvalOptions};
+use morphadapt::exp::eval::eval;
 use morphadapt::exp::metrics::read_rows;
 use morphadapt::exp::pretrain::{pretrain, EnvFactory, PretrainOptions, RunLayout};
 use morphadapt::model::checkpoint::Checkpoint;
@@ -19,7 +18,7 @@ use morphadapt::rl::physics_env::PhysicsFactory;
 use morphadapt::rl::state_io::{BLOB_ENV_STATE, BLOB_PENDING_OBS};
 use morphadapt::rl::toy_env::ToyFactory;
 use morphadapt::sim::physics_params::PhysicsParams;
-use run_common::Tiny;
+use run_common::{eval_opts, pretrain_opts, Tiny};
 use std::path::{Path, PathBuf};
 
 /// An env that fails its step number `crash_at` (counted from 0) as a
@@ -80,20 +79,7 @@ impl<F: EnvFactory> EnvFactory for CrashFactory<'_, F> {
 }
 
 fn opts(d: &Path, out: &str) -> PretrainOptions {
-    PretrainOptions {
-        config: Some(d.join("cfg.toml")),
-        robots: Some(d.join("robots")),
-        out: d.join(out),
-        device: DeviceArg::Cpu,
-        iterations: None,
-        seed: None,
-        checkpoint_every: None,
-        keep_checkpoints: None,
-        resume: false,
-        progress: false,
-        physics: Default::default(),
-        base: None,
-    }
+    pretrain_opts(d, &d.join(out))
 }
 
 fn resume_opts(d: &Path, out: &str) -> PretrainOptions {
@@ -222,21 +208,7 @@ fn physics_run_resumed_after_a_crash_matches_the_uninterrupted_run() {
 
     // eval reads a checkpoint without env state (the previous format)
     let old = RunLayout::new(&d.join("c")).iter(2);
-    let rep = eval(
-        &EvalOptions {
-            checkpoint: old.clone(),
-            robots: vec![],
-            task: None,
-            episodes: 1,
-            device: DeviceArg::Cpu,
-            seed: 0,
-            adapter: None,
-            sampled: false,
-            physics: Default::default(),
-        },
-        &PhysicsFactory,
-    )
-    .unwrap();
+    let rep = eval(&eval_opts(&old, 1, 0), &PhysicsFactory).unwrap();
     assert_eq!(rep.robots.len(), 2);
     assert!(rep.mean_return.is_finite());
     std::fs::remove_dir_all(&d).ok();

@@ -3,12 +3,11 @@
 //! JSON, and config errors.
 
 mod run_common;
-use morphadapt::device::DeviceArg;
-use morphadapt::exp::eval::{eval, EvalOptions};
+use morphadapt::exp::eval::eval;
 use morphadapt::exp::metrics::read_rows;
 use morphadapt::exp::pretrain::{pretrain, PretrainOptions, RunLayout};
 use morphadapt::rl::toy_env::ToyFactory;
-use run_common::Tiny;
+use run_common::{eval_opts, pretrain_opts, Tiny};
 use std::path::{Path, PathBuf};
 
 /// The tiny run this file's tests train.
@@ -39,20 +38,7 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn opts(d: &Path, out: &str) -> PretrainOptions {
-    PretrainOptions {
-        config: Some(d.join("cfg.toml")),
-        robots: Some(d.join("robots")),
-        out: d.join(out),
-        device: DeviceArg::Cpu,
-        iterations: None,
-        seed: None,
-        checkpoint_every: None,
-        keep_checkpoints: None,
-        resume: false,
-        progress: false,
-        physics: Default::default(),
-        base: None,
-    }
+    pretrain_opts(d, &d.join(out))
 }
 
 const TOY: ToyFactory = ToyFactory { episode_steps: 10 };
@@ -138,21 +124,7 @@ fn same_seed_same_rows_apart_from_timing() {
 fn eval_reports_every_robot_as_json() {
     let d = scratch("pt-eval");
     pretrain(&opts(&d, "run"), &TOY).unwrap();
-    let rep = eval(
-        &EvalOptions {
-            checkpoint: d.join("run"),
-            robots: vec![],
-            task: None,
-            episodes: 3,
-            device: DeviceArg::Cpu,
-            seed: 0,
-            adapter: None,
-            sampled: false,
-            physics: Default::default(),
-        },
-        &TOY,
-    )
-    .unwrap();
+    let rep = eval(&eval_opts(&d.join("run"), 3, 0), &TOY).unwrap();
     let v = serde_json::to_value(&rep).unwrap();
     let robots = v["robots"].as_array().unwrap();
     assert_eq!(robots.len(), 3);

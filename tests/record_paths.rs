@@ -7,18 +7,18 @@
 //! committed record holds an absolute path.
 
 mod run_common;
-use morphadapt::device::DeviceArg;
 use morphadapt::exp::eval::{eval, run_robots, EvalOptions};
 use morphadapt::exp::metrics::read_rows;
 use morphadapt::exp::pretrain::{pretrain, PretrainOptions, RunLayout};
 use morphadapt::exp::robot_record::load_run_robots;
 use morphadapt::model::checkpoint::Checkpoint;
-use morphadapt::model::{ActorCritic, ModelConfig, Task};
+use morphadapt::model::Task;
 use morphadapt::peft::adapter_file::sha256_file;
-use morphadapt::reference::CpuBackend;
 use morphadapt::rl::toy_env::ToyFactory;
 use morphadapt::util::run_lock::{process_alive, LOCK_FILE};
-use run_common::{s, Tiny};
+use run_common::{
+    eval_opts, finetune_args, morphadapt, pretrain_opts, s, small_base, standing_robot, Tiny,
+};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -51,20 +51,7 @@ fn scratch(name: &str) -> PathBuf {
 }
 
 fn new_run(d: &Path) -> PretrainOptions {
-    PretrainOptions {
-        config: Some(d.join("cfg.toml")),
-        robots: Some(d.join("robots")),
-        out: d.join("run"),
-        device: DeviceArg::Cpu,
-        iterations: None,
-        seed: None,
-        checkpoint_every: None,
-        keep_checkpoints: None,
-        resume: false,
-        progress: false,
-        physics: Default::default(),
-        base: None,
-    }
+    pretrain_opts(d, &d.join("run"))
 }
 
 fn resume(d: &Path, iterations: usize) -> PretrainOptions {
@@ -78,28 +65,11 @@ fn resume(d: &Path, iterations: usize) -> PretrainOptions {
 }
 
 fn eval_of(checkpoint: &Path) -> EvalOptions {
-    EvalOptions {
-        checkpoint: checkpoint.to_path_buf(),
-        robots: vec![],
-        task: None,
-        episodes: 2,
-        device: DeviceArg::Cpu,
-        seed: 0,
-        adapter: None,
-        sampled: false,
-        physics: Default::default(),
-    }
+    eval_opts(checkpoint, 2, 0)
 }
 
 fn json(p: &Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
-}
-
-fn bin(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_morphadapt"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 /// Moves directory `d` to a new name beside it and returns that.
@@ -194,7 +164,7 @@ fn a_moved_run_finds_its_robots_and_a_changed_robot_is_refused() {
         vec!["pretrain", "--out", s(&run), "--resume", "--device", "cpu"],
         vec!["eval", "--checkpoint", s(&run), "--device", "cpu"],
     ] {
-        let o = bin(&args);
+        let o = morphadapt(&args);
         let err = String::from_utf8_lossy(&o.stderr);
         assert_eq!(o.status.code(), Some(1), "{args:?}: {err}");
         assert!(
@@ -250,35 +220,13 @@ fn a_run_of_the_old_form_still_resumes_and_evaluates() {
     std::fs::remove_dir_all(&d).ok();
 }
 
-/// A small flat base (d 16, 2 layers).
-fn base(dir: &Path) -> PathBuf {
-    let b = CpuBackend::new();
-    let mut cfg = ModelConfig {
-        d_model: 16,
-        layers: 2,
-        heads: 2,
-        ff: 32,
-        std: 0.4,
-        ..ModelConfig::default()
-    };
-    cfg.set_task(Task::Flat, 0).unwrap();
-    let m = ActorCritic::new(&b, cfg, 1).unwrap();
-    let p = dir.join("base.safetensors");
-    m.save(&b, &p).unwrap();
-    p
-}
-
 #[test]
 fn a_moved_finetune_finds_its_base_and_robot() {
     let d = std::env::temp_dir().join(format!("morphadapt-rp-ft-{}", std::process::id()));
     std::fs::remove_dir_all(&d).ok();
     std::fs::create_dir_all(&d).unwrap();
-    let b = base(&d);
-    let g = morphadapt::sim::generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED)
-        .unwrap();
-    let robot = morphadapt::sim::generate::write_all(&[g], &d.join("robot"))
-        .unwrap()
-        .remove(0);
+    let b = small_base(&d.join("base.safetensors"), Task::Flat, 1);
+    let robot = standing_robot(&d);
     std::fs::write(
         d.join("ft.toml"),
         "seed = 4\n[env]\ntask = \"flat\"\n[ppo]\nnum_envs = 2\ntimesteps = 32\n\
@@ -287,31 +235,11 @@ fn a_moved_finetune_finds_its_base_and_robot() {
     )
     .unwrap();
     let run = d.join("runs/lora");
-    let args = |run: &Path| {
-        vec![
-            "finetune".to_string(),
-            "--base".into(),
-            s(&b).into(),
-            "--robot".into(),
-            s(&robot).into(),
-            "--config".into(),
-            s(&d.join("ft.toml")).into(),
-            "--method".into(),
-            "lora".into(),
-            "--rank".into(),
-            "2".into(),
-            "--out".into(),
-            s(run).into(),
-            "--device".into(),
-            "cpu".into(),
-            "--eval-episodes".into(),
-            "1".into(),
-        ]
-    };
-    let o = Command::new(env!("CARGO_BIN_EXE_morphadapt"))
-        .args(args(&run))
-        .output()
-        .unwrap();
+    let ft = d.join("ft.toml");
+    let mut args = finetune_args(&b, &robot, &ft, "lora");
+    args.extend(["--rank", "2", "--out", s(&run), "--device", "cpu"]);
+    args.extend(["--eval-episodes", "1"]);
+    let o = morphadapt(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let peft = json(&run.join("peft.json"));
     assert_eq!(peft["base"], "../../base.safetensors");
@@ -337,7 +265,7 @@ fn a_moved_finetune_finds_its_base_and_robot() {
     std::fs::remove_dir_all(run.join("adapter/final")).unwrap();
     let d2 = moved(&d);
     let run2 = d2.join("runs/lora");
-    let o = bin(&["finetune", "--out", s(&run2), "--resume", "--device", "cpu"]);
+    let o = morphadapt(&["finetune", "--out", s(&run2), "--resume", "--device", "cpu"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(std::fs::read(run2.join("eval.json")).unwrap(), eval_json);
 
@@ -348,7 +276,7 @@ fn a_moved_finetune_finds_its_base_and_robot() {
     bytes.push(b' ');
     std::fs::write(d2.join("base.safetensors"), bytes).unwrap();
     let now = sha256_file(&d2.join("base.safetensors")).unwrap();
-    let o = bin(&["finetune", "--out", s(&run2), "--resume", "--device", "cpu"]);
+    let o = morphadapt(&["finetune", "--out", s(&run2), "--resume", "--device", "cpu"]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
     for want in ["base.safetensors", "peft.json", &then, &now] {

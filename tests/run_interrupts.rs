@@ -10,10 +10,9 @@
 
 mod run_common;
 use morphadapt::model::checkpoint::Checkpoint;
-use morphadapt::model::{ActorCritic, ModelConfig, Task};
-use morphadapt::reference::CpuBackend;
+use morphadapt::model::Task;
 use morphadapt::sim::generate;
-use run_common::{s, Tiny};
+use run_common::{s, small_base, standing_robot, Tiny};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
 use std::sync::OnceLock;
@@ -73,26 +72,9 @@ fn inputs() -> &'static Inputs {
     I.get_or_init(|| {
         let d = root().join("inputs");
         std::fs::create_dir_all(&d).unwrap();
-        let b = CpuBackend::new();
-        let mut mc = ModelConfig {
-            d_model: 16,
-            layers: 2,
-            heads: 2,
-            ff: 32,
-            std: 0.4,
-            ..ModelConfig::default()
-        };
-        mc.set_task(Task::Flat, 0).unwrap();
-        let base = d.join("base.safetensors");
-        ActorCritic::new(&b, mc, 2)
-            .unwrap()
-            .save(&b, &base)
-            .unwrap();
+        let base = small_base(&d.join("base.safetensors"), Task::Flat, 2);
         // a generated robot that stands (the demo's pick 47)
-        let g = generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED).unwrap();
-        let robot = generate::write_all(&[g], &d.join("robot"))
-            .unwrap()
-            .remove(0);
+        let robot = standing_robot(&d);
         let cfg = d.join("ft.toml");
         std::fs::write(
             &cfg,

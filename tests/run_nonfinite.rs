@@ -9,9 +9,8 @@
 
 mod run_common;
 use morphadapt::model::checkpoint::Checkpoint;
-use morphadapt::model::{ActorCritic, ModelConfig, Task};
-use morphadapt::reference::CpuBackend;
-use run_common::{s, Tiny};
+use morphadapt::model::Task;
+use run_common::{s, small_base, standing_robot, Tiny};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
@@ -107,26 +106,8 @@ fn overflowing_updates_are_skipped_counted_and_stop_the_run_at_the_third() {
 #[test]
 fn weights_made_non_finite_are_never_checkpointed() {
     let d = scratch("nan");
-    let b = CpuBackend::new();
-    let mut mc = ModelConfig {
-        d_model: 16,
-        layers: 2,
-        heads: 2,
-        ff: 32,
-        std: 0.4,
-        ..ModelConfig::default()
-    };
-    mc.set_task(Task::Flat, 0).unwrap();
-    let base = d.join("base.safetensors");
-    ActorCritic::new(&b, mc, 2)
-        .unwrap()
-        .save(&b, &base)
-        .unwrap();
-    let g = morphadapt::sim::generate::random_robot(47, morphadapt::exp::quick::DEMO_ROBOT_SEED)
-        .unwrap();
-    let robot = morphadapt::sim::generate::write_all(&[g], &d.join("robot"))
-        .unwrap()
-        .remove(0);
+    let base = small_base(&d.join("base.safetensors"), Task::Flat, 2);
+    let robot = standing_robot(&d);
     let cfg = d.join("ft.toml");
     std::fs::write(
         &cfg,
